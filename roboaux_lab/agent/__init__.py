@@ -1,0 +1,1 @@
+"""The DDPG agent: stacked networks, replay, observation statistics, parameter noise, envs."""

@@ -1,0 +1,102 @@
+"""Replay for a pack of members: one float32 copy of each observation, lazily allocated.
+
+Transition i of member s holds s_t = obs[s, i]; its next observation is obs[s, i + 1] unless the
+episode ended at i, in which case it is final_obs[s, fidx[s, i]] (the terminal observation, the
+only one stored twice-free: the reset observation starts the next transition). Arrays come from
+np.zeros, whose pages the OS maps only when written, so a 1e6-transition buffer costs what it
+holds. Checkpoints append only the rows added since the last one (:mod:`roboaux_lab.train.checkpoint`).
+
+Sampling is per member from its own numpy Generator, so a member sees the same batches in a
+pack as alone. Pairs: k = j + U{pair_min..pair_max}.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class Sample(NamedTuple):
+    """Indices of one batch per member, (S, B) each; mask marks valid pairs (j, k)."""
+
+    j: np.ndarray
+    k: np.ndarray
+    mask: np.ndarray
+
+
+class PackReplay:
+    def __init__(self, members: int, capacity: int, obs_dim: int, act_dim: int) -> None:
+        s, c = members, capacity
+        self.capacity = c
+        self.obs = np.zeros((s, c, obs_dim), np.float32)
+        self.final_obs = np.zeros((s, c, obs_dim), np.float32)
+        self.act = np.zeros((s, c, act_dim), np.float32)
+        self.rew = np.zeros((s, c), np.float32)
+        self.term = np.zeros((s, c), np.bool_)
+        self.trunc = np.zeros((s, c), np.bool_)
+        self.fidx = np.full((s, c), -1, np.int64)
+        self.episode = np.zeros((s, c), np.int64)
+        self.count = np.zeros(s, np.int64)  # transitions ever stored (the logical clock)
+        self.final_count = np.zeros(s, np.int64)
+
+    def size(self, s: int) -> int:
+        return int(min(self.count[s], self.capacity))
+
+    def add(self, s: int, obs: np.ndarray, act: np.ndarray, rew: float, next_obs: np.ndarray,
+            terminated: bool, truncated: bool, episode: int) -> None:
+        i = int(self.count[s] % self.capacity)
+        self.obs[s, i], self.act[s, i], self.rew[s, i] = obs, act, rew
+        self.term[s, i], self.trunc[s, i], self.episode[s, i] = terminated, truncated, episode
+        if terminated or truncated:
+            f = int(self.final_count[s] % self.capacity)
+            self.final_obs[s, f] = next_obs
+            self.fidx[s, i] = f
+            self.final_count[s] += 1
+        else:
+            self.fidx[s, i] = -1
+        self.count[s] += 1
+
+    def _physical(self, s: int, logical: np.ndarray) -> np.ndarray:
+        start = self.count[s] - self.size(s)
+        return (start + logical) % self.capacity
+
+    def sample(self, rngs: list[np.random.Generator], batch: int, pair_min: int, pair_max: int, *,
+               legacy_range: bool, cross_episodes: bool) -> Sample:
+        """j uniform over stored transitions (the newest excluded: its s_{t+1} is not stored
+        yet), k = j + U{pair_min..pair_max}; a pair is valid when k is stored too and, unless
+        ``cross_episodes``, in j's episode. ``legacy_range``: the code's sampletwice,
+        j ~ U[1, N - pair_max - 2], so every pair is valid and the newest ~200 never drawn.
+        """
+        js, ks, masks = [], [], []
+        for s, rng in enumerate(rngs):
+            n = self.size(s)
+            if legacy_range and n - pair_max - 2 >= 1:
+                j = rng.integers(1, n - pair_max - 1, size=batch)
+            else:
+                j = rng.integers(0, max(n - 1, 1), size=batch)
+            k = j + rng.integers(pair_min, pair_max + 1, size=batch)
+            valid = k <= n - 2
+            k = np.minimum(k, max(n - 2, 0))
+            pj, pk = self._physical(s, j), self._physical(s, k)
+            if not cross_episodes:
+                valid &= self.episode[s, pj] == self.episode[s, pk]
+            js.append(pj)
+            ks.append(pk)
+            masks.append(valid)
+        return Sample(np.stack(js), np.stack(ks), np.stack(masks))
+
+    def sample_plain(self, rngs: list[np.random.Generator], batch: int) -> np.ndarray:
+        """Physical indices (S, B) of a uniform batch (the noise adaptation's memory.sample)."""
+        return np.stack([self._physical(s, rng.integers(0, max(self.size(s) - 1, 1), size=batch))
+                         for s, rng in enumerate(rngs)])
+
+    def next_obs(self, idx: np.ndarray) -> np.ndarray:
+        """s_{t+1} for physical indices (S, B) -> (S, B, D)."""
+        rows = np.arange(idx.shape[0])[:, None]
+        out = self.obs[rows, (idx + 1) % self.capacity]
+        f = self.fidx[rows, idx]
+        ended = f >= 0
+        if ended.any():
+            out[ended] = self.final_obs[np.broadcast_to(rows, idx.shape)[ended], f[ended]]
+        return out

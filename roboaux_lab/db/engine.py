@@ -1,0 +1,237 @@
+"""URL resolution, engines, schema versioning: the only place that knows which database it talks to.
+
+SQLite set-up follows SQLAlchemy's "Enabling Non-Legacy SQLite Transactional Modes" recipe: the
+sqlite3 driver's own BEGIN handling is switched off (``isolation_level = None``) and a ``begin``
+hook emits ``BEGIN IMMEDIATE`` on writer engines, so a write transaction takes the write lock up
+front and waits in the busy handler instead of failing with "database is locked" on a lock
+upgrade. Files are in WAL mode, so readers (``mode=ro`` URIs) never block the writer.
+PostgreSQL needs nothing special; everything outside this module is portable SQL.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+from urllib.parse import quote
+
+from sqlalchemy import URL, Connection, Engine, Table, create_engine, event, inspect, make_url, text
+from sqlalchemy.sql.dml import Insert
+
+from roboaux_lab.db.errors import SchemaError, StoreError, StoreNotFoundError
+from roboaux_lab.db.models import SCHEMA_VERSION
+
+DEFAULT_URL = "sqlite:///db/roboaux.sqlite"
+ENV_VAR = "ROBOAUX_DB"
+BUSY_TIMEOUT_S = 60.0
+_MIGRATION_LOCK_KEY = 0x526F626F  # "Robo": the PostgreSQL advisory lock taken while migrating
+
+
+def resolve_url(url: str | None = None) -> str:
+    """The database URL to use: ``url``, else ``$ROBOAUX_DB``, else ``sqlite:///db/roboaux.sqlite``.
+
+    A bare path (no ``://``) means a SQLite file. Relative SQLite paths are made absolute against
+    the current working directory, so the URL means the same file in spawned workers.
+
+    Args:
+        url: Any SQLAlchemy URL, a file path, or None.
+
+    Returns:
+        The resolved URL as a string.
+    """
+    raw = url or os.environ.get(ENV_VAR) or DEFAULT_URL
+    if "://" not in raw:
+        raw = "sqlite:///" + raw
+    parsed = make_url(raw)
+    if parsed.get_backend_name() == "sqlite" and parsed.database and not _is_memory(parsed):
+        if not parsed.database.startswith("file:"):
+            parsed = parsed.set(database=str(Path(parsed.database).expanduser().absolute()))
+    return parsed.render_as_string(hide_password=False)
+
+
+def display_name(url: str) -> str:
+    """What to call the database in a message: its file path, or the URL without password."""
+    path = sqlite_path(url)
+    return str(path) if path is not None else make_url(url).render_as_string(hide_password=True)
+
+
+def _is_memory(u: URL) -> bool:
+    return not u.database or u.database == ":memory:" or u.query.get("mode") == "memory"
+
+
+def sqlite_path(url: str) -> Path | None:
+    """The file behind a SQLite URL, or None for other backends.
+
+    Raises:
+        ValueError: For in-memory SQLite (each connection would see its own empty database) and
+            for ``file:`` URIs (the store builds its own URI to choose read-only or read-write).
+    """
+    u = make_url(url)
+    if u.get_backend_name() != "sqlite":
+        return None
+    if _is_memory(u):
+        raise ValueError("in-memory SQLite cannot be shared between connections; use a file")
+    assert u.database is not None
+    if u.database.startswith("file:"):
+        raise ValueError(f"give a plain sqlite:///path URL, not a SQLite URI: {url}")
+    return Path(u.database).expanduser().absolute()
+
+
+def make_engine(url: str, *, readonly: bool = False, create: bool = False) -> Engine:
+    """An engine for ``url`` with the store's connection settings.
+
+    Args:
+        url: A resolved URL (see :func:`resolve_url`).
+        readonly: SQLite: open ``mode=ro`` with deferred BEGIN; PostgreSQL: read-only sessions.
+        create: SQLite: create the file if missing (only :func:`init_db` does).
+
+    Raises:
+        StoreNotFoundError: A SQLite file that does not exist, unless ``create``.
+    """
+    path = sqlite_path(url)
+    if path is None:
+        engine = create_engine(url, pool_pre_ping=True)
+        if readonly and engine.dialect.name == "postgresql":
+            engine = engine.execution_options(postgresql_readonly=True)  # type: ignore[assignment]
+        return engine
+    if not create and not path.is_file():
+        raise StoreNotFoundError(f"no database at {path} (a study run creates it)")
+    mode = "ro" if readonly else ("rwc" if create else "rw")
+    uri = URL.create("sqlite+pysqlite", database=f"file:{quote(path.as_posix())}",
+                     query={"mode": mode, "uri": "true"})
+    engine = create_engine(uri, connect_args={"timeout": BUSY_TIMEOUT_S})
+    _install_sqlite_hooks(engine, readonly=readonly)
+    return engine
+
+
+def _install_sqlite_hooks(engine: Engine, *, readonly: bool) -> None:
+    @event.listens_for(engine, "connect")
+    def _on_connect(dbapi_conn: Any, _record: Any) -> None:
+        dbapi_conn.isolation_level = None  # we emit BEGIN ourselves (SQLAlchemy SQLite docs)
+        cur = dbapi_conn.cursor()
+        cur.execute(f"PRAGMA busy_timeout={int(BUSY_TIMEOUT_S * 1000)}")
+        if readonly:
+            cur.execute("PRAGMA query_only=ON")
+        else:
+            cur.execute("PRAGMA journal_mode=WAL")  # persistent; a no-op once set
+            cur.execute("PRAGMA synchronous=NORMAL")  # safe in WAL: an app crash loses no commit
+            cur.execute("PRAGMA foreign_keys=ON")
+        cur.close()
+
+    @event.listens_for(engine, "begin")
+    def _on_begin(conn: Connection) -> None:
+        conn.exec_driver_sql("BEGIN" if readonly else "BEGIN IMMEDIATE")
+
+
+def insert_for(conn: Connection) -> Callable[[Table], Insert]:
+    """The dialect's ``insert`` with ``on_conflict_do_update`` / ``_do_nothing`` (upserts)."""
+    name = conn.dialect.name
+    if name == "sqlite":
+        from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+
+        return sqlite_insert  # type: ignore[return-value]
+    if name == "postgresql":
+        from sqlalchemy.dialects.postgresql import insert as pg_insert
+
+        return pg_insert  # type: ignore[return-value]
+    raise StoreError(f"unsupported database {name!r}: the store supports SQLite and PostgreSQL")
+
+
+# --- schema versioning ------------------------------------------------------------------------
+
+
+def read_revision(conn: Connection) -> str | None:
+    """The database's Alembic revision, or None if it has no ``alembic_version`` table."""
+    if not inspect(conn).has_table("alembic_version"):
+        return None
+    return conn.execute(text("SELECT version_num FROM alembic_version")).scalar_one_or_none()
+
+
+def _newer(revision: str) -> bool:
+    try:
+        return int(revision) > int(SCHEMA_VERSION)
+    except ValueError:
+        return True  # not one of ours, so written by something we do not know
+
+
+def _newer_error(where: str, revision: str) -> SchemaError:
+    return SchemaError(
+        f"{where} has schema version {revision}, newer than this roboaux-lab's {SCHEMA_VERSION}: "
+        "upgrade roboaux-lab to read it"
+    )
+
+
+def check_schema(conn: Connection, where: str) -> None:
+    """Raise unless the database is exactly at this code's schema version.
+
+    Raises:
+        SchemaError: Newer (upgrade the code), older (run :func:`init_db`), or unversioned.
+    """
+    revision = read_revision(conn)
+    if revision == SCHEMA_VERSION:
+        return
+    if revision is None:
+        raise SchemaError(f"{where} has no roboaux schema (no alembic_version table); run init_db")
+    if _newer(revision):
+        raise _newer_error(where, revision)
+    raise SchemaError(
+        f"{where} has schema version {revision}, older than this roboaux-lab's {SCHEMA_VERSION}: "
+        "migrate it with `roboaux db migrate` (or init_db)"
+    )
+
+
+def alembic_config(connection: Connection | None = None) -> Any:
+    """An in-memory Alembic config for our migrations (no alembic.ini); env.py uses ``connection``."""
+    from alembic.config import Config
+
+    cfg = Config()
+    location = Path(__file__).with_name("migrations").as_posix()
+    cfg.set_main_option("script_location", location.replace("%", "%%"))
+    cfg.attributes["connection"] = connection
+    return cfg
+
+
+def init_db(url: str | None = None) -> str:
+    """Create the database or migrate it to this code's schema; run once before workers start.
+
+    Safe to call from two processes at once: the check and migration run in one write transaction
+    (``BEGIN IMMEDIATE`` on SQLite, an advisory lock on PostgreSQL), and DDL is transactional on both,
+    so a failed migration leaves the database as it was.
+
+    Args:
+        url: Database URL or path; see :func:`resolve_url`.
+
+    Returns:
+        The resolved URL.
+
+    Raises:
+        SchemaError: The database is newer than this code, or holds tables but no version.
+    """
+    from alembic import command
+
+    url = resolve_url(url)
+    where = display_name(url)
+    path = sqlite_path(url)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    engine = make_engine(url, create=True)
+    try:
+        with engine.begin() as conn:
+            if conn.dialect.name == "postgresql":
+                conn.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": _MIGRATION_LOCK_KEY})
+            revision = read_revision(conn)
+            if revision is None:
+                tables = sorted(inspect(conn).get_table_names())
+                if tables:
+                    raise SchemaError(
+                        f"{where} holds tables ({', '.join(tables)}) but no roboaux schema version; "
+                        "refusing to touch it"
+                    )
+            elif _newer(revision):
+                raise _newer_error(where, revision)
+            if revision != SCHEMA_VERSION:
+                command.upgrade(alembic_config(conn), "head")
+    finally:
+        engine.dispose()
+    return url

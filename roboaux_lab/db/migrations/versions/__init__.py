@@ -1,0 +1,1 @@
+"""One file per schema revision, named by its zero-padded number."""

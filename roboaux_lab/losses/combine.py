@@ -1,0 +1,23 @@
+"""The one place where aux terms are weighted, normalised and added up."""
+
+from __future__ import annotations
+
+from torch import Tensor
+
+from roboaux_lab.config import RunConfig
+from roboaux_lab.losses.normalisers.base import Normaliser
+
+
+def combine_aux(raw: dict[str, Tensor], norm: Normaliser, cfg: RunConfig) -> Tensor:
+    """One owner's aux loss from its raw terms {"<owner>/<loss>": (S,)}.
+
+    ratio: aux_ratio * sum_k w_k N(L_k) / n (eq. 15; the code's Σ/(2 n) over two owners);
+    sum:   sum_k w_k N(L_k).
+    """
+    terms = [cfg.aux.weights.get(key.split("/", 1)[1], 1.0) * norm.aux(v, key) for key, v in raw.items()]
+    total = terms[0]
+    for t in terms[1:]:
+        total = total + t
+    if norm.combine == "ratio":
+        total = total * (cfg.norm.aux_ratio / len(terms))
+    return total

@@ -1,0 +1,101 @@
+"""The robotic auxiliary losses as pure functions (Chericì 2018, spec section 2).
+
+Shapes are batch first: z (..., B, D), a (..., B, A), r (..., B) or (..., B, 1). Any leading axes
+(the trainer's member axis) are kept: a loss on (B, D) inputs is a 0-d tensor, on (S, B, D)
+inputs it is (S,). The formulas are the released code's, which differ from the thesis text:
+
+* magnitude m(x) = sum_i x_i^2 / dim(x), the *mean* of squares over the feature axis (eq. 7-10
+  write ||x||^2);
+* similarity sim(x) = exp(-lam * m(x)), lam = 10;
+* repeatability uses the distance m(dz_k - dz_j), as Jonschkowski did (eq. 10's similarity is a
+  typo: minimising it would push the state changes apart).
+
+``mask`` (..., B) optionally marks valid pairs (j, k); masked pairs do not count and a batch with
+no valid pair gives 0.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+def magnitude(x: Tensor) -> Tensor:
+    """m(x) = mean_i x_i^2 over the last (feature) axis: (..., B, D) -> (..., B)."""
+    return x.square().mean(-1)
+
+
+def similarity(x: Tensor, lam: float = 10.0) -> Tensor:
+    """sim(x) = exp(-lam * m(x)): (..., B, D) -> (..., B); 1 for x = 0, -> 0 as |x| grows."""
+    return torch.exp(-lam * magnitude(x))
+
+
+def _batch_mean(per_sample: Tensor, mask: Tensor | None) -> Tensor:
+    if mask is None:
+        return per_sample.mean(-1)
+    m = mask.to(per_sample.dtype)
+    return (per_sample * m).sum(-1) / m.sum(-1).clamp(min=1.0)
+
+
+def _flat_r(r: Tensor) -> Tensor:
+    return r.squeeze(-1) if r.dim() >= 2 and r.shape[-1] == 1 else r
+
+
+def temporal_coherence(z0: Tensor, z1: Tensor, a: Tensor, lam: float = 10.0) -> Tensor:
+    """L_tc = mean_b[ sim(dz) * m(a) + exp(-lam * m(a)) * m(dz) ], dz = z(s_{t+1}) - z(s_t).
+
+    State changes are small when actions are small and follow the action's magnitude.
+    """
+    dz = z1 - z0
+    ma, mdz = magnitude(a), magnitude(dz)
+    return (torch.exp(-lam * mdz) * ma + torch.exp(-lam * ma) * mdz).mean(-1)
+
+
+def proportionality(
+    z0_j: Tensor, z1_j: Tensor, a_j: Tensor, z0_k: Tensor, z1_k: Tensor, a_k: Tensor,
+    lam: float = 10.0, mask: Tensor | None = None,
+) -> Tensor:
+    """L_prop = mean_b[ (m(dz_k) - m(dz_j))^2 * sim(a_k - a_j) ].
+
+    Similar actions cause state changes of similar magnitude.
+    """
+    diff = (magnitude(z1_k - z0_k) - magnitude(z1_j - z0_j)).square()
+    return _batch_mean(diff * similarity(a_k - a_j, lam), mask)
+
+
+def causality(
+    z_j: Tensor, a_j: Tensor, r_j: Tensor, z_k: Tensor, a_k: Tensor, r_k: Tensor,
+    lam: float = 10.0, mask: Tensor | None = None,
+) -> Tensor:
+    """L_caus = mean_b[ sim(z_k - z_j) * sim(a_k - a_j) * (r_k - r_j)^2 ].
+
+    States where the same action gave different rewards must be told apart.
+    """
+    dr2 = (_flat_r(r_k) - _flat_r(r_j)).square()
+    return _batch_mean(similarity(z_k - z_j, lam) * similarity(a_k - a_j, lam) * dr2, mask)
+
+
+def repeatability(
+    z0_j: Tensor, z1_j: Tensor, a_j: Tensor, z0_k: Tensor, z1_k: Tensor, a_k: Tensor,
+    lam: float = 10.0, mask: Tensor | None = None,
+) -> Tensor:
+    """L_rep = mean_b[ m(dz_k - dz_j) * sim(z_k - z_j) * sim(a_k - a_j) ].
+
+    The same action in similar states changes the state in the same way.
+    """
+    dist = magnitude((z1_k - z0_k) - (z1_j - z0_j))
+    return _batch_mean(dist * similarity(z0_k - z0_j, lam) * similarity(a_k - a_j, lam), mask)
+
+
+def prediction(pred: Tensor, target: Tensor) -> Tensor:
+    """L_pred = 1/2 sum_{b,d} (s'_target - s'_pred)^2: tf.nn.l2_loss, a *sum*, not a mean.
+
+    (The thesis says cross-entropy; the code took the squared error of the normalised, clipped
+    next observation.) (..., B, D) -> (...).
+    """
+    return 0.5 * (target - pred).square().sum((-2, -1))
+
+
+def continuous_normalise(loss: Tensor, eps: float = 1e-5) -> Tensor:
+    """L / (stop_gradient(|L|) + eps): value ~ +-1, gradient = grad(L) / (|L| + eps)."""
+    return loss / (loss.detach().abs() + eps)

@@ -1,0 +1,65 @@
+"""Loss normalisers: how the actor, critic and auxiliary terms are scaled (thesis section 6).
+
+A normaliser sees each loss per member, shape (S,), and each gradient list before an optimiser
+step. ``combine`` says how one owner's aux terms add up: "ratio" is eq. 15 (aux_ratio x the mean
+over tasks, the code's Σ/(2 n) over two owners), "sum" is a plain sum (the nonorm and init_norm
+branches).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Literal, Protocol
+
+from torch import Tensor
+
+from roboaux_lab.config import RunConfig
+from roboaux_lab.registry import Registry
+
+
+class Normaliser(Protocol):
+    combine: ClassVar[Literal["ratio", "sum"]]
+    needs_calibration: ClassVar[bool]
+
+    def main(self, loss: Tensor) -> Tensor:
+        """The actor or critic loss as it is differentiated."""
+
+    def aux(self, loss: Tensor, key: str) -> Tensor:
+        """One aux term ``key`` ("<owner>/<loss>") as it enters the combination."""
+
+    def grads(self, grads: list[Tensor]) -> list[Tensor]:
+        """The gradient of one optimiser step (each tensor (S, ...)), as it is applied."""
+
+    def calibrate(self, values: dict[str, Tensor]) -> None:
+        """Measure constants once before training (``needs_calibration``)."""
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+class Stateless:
+    needs_calibration: ClassVar[bool] = False
+
+    def __init__(self, cfg: RunConfig) -> None:
+        self.cfg = cfg
+
+    def main(self, loss: Tensor) -> Tensor:
+        return loss
+
+    def aux(self, loss: Tensor, key: str) -> Tensor:
+        return loss
+
+    def grads(self, grads: list[Tensor]) -> list[Tensor]:
+        return grads
+
+    def calibrate(self, values: dict[str, Tensor]) -> None:
+        return None
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        return None
+
+
+NORMALISERS: Registry[type[Normaliser]] = Registry("normaliser")

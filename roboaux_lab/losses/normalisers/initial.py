@@ -1,0 +1,46 @@
+"""Initial-loss normalisation (branch ``init_norm``): L_k / (|L_k(0)| + 1e-12), eq. 13.
+
+The constants are measured once, after the warm-up and before any training, on one batch of
+``norm.init_samples`` transitions. The actor and critic losses are not normalised (the final
+"noac" version). With ``fidelity.legacy_initial_norm_shared`` the critic owner's constant divides
+both owners' terms, as coded.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Literal
+
+from torch import Tensor
+
+from roboaux_lab.config import RunConfig
+from roboaux_lab.losses.normalisers.base import NORMALISERS, Stateless
+
+
+@NORMALISERS.register("initial", aliases=("init_norm",))
+class InitialNorm(Stateless):
+    combine: ClassVar[Literal["ratio", "sum"]] = "sum"
+    needs_calibration: ClassVar[bool] = True
+
+    def __init__(self, cfg: RunConfig) -> None:
+        super().__init__(cfg)
+        self.constants: dict[str, Tensor] = {}
+
+    def _key(self, key: str) -> str:
+        shared = "critic/" + key.split("/", 1)[1]
+        if self.cfg.fidelity.legacy_initial_norm_shared and shared in self.constants:
+            return shared
+        return key
+
+    def calibrate(self, values: dict[str, Tensor]) -> None:
+        self.constants = {k: v.detach().abs() + 1e-12 for k, v in values.items()}
+
+    def aux(self, loss: Tensor, key: str) -> Tensor:
+        if not self.constants:
+            raise RuntimeError("initial normaliser used before calibrate()")
+        return loss / self.constants[self._key(key)]
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"constants": dict(self.constants)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.constants = dict(state["constants"])

@@ -1,0 +1,19 @@
+"""Temporal coherence: L_tc = mean_b[ sim(dz) m(a) + exp(-lam m(a)) m(dz) ] (thesis eq. 7)."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from torch import Tensor
+
+from roboaux_lab.losses.base import AUX_LOSSES, AuxBatch, NoHead
+from roboaux_lab.losses.functional import temporal_coherence
+
+
+@AUX_LOSSES.register("tc", aliases=("temporal_coherence",))
+class TemporalCoherence(NoHead):
+    needs: ClassVar[frozenset[str]] = frozenset({"z1"})
+
+    def __call__(self, x: AuxBatch, lam: float) -> Tensor:
+        assert x.z1 is not None
+        return temporal_coherence(x.z0, x.z1, x.a, lam)

@@ -1,0 +1,66 @@
+"""Layers whose weights carry a leading member axis, so S independent networks run as one.
+
+At width 64 a DDPG update costs per-operation overhead, not arithmetic: one batched matmul for S
+members costs about as much as one plain matmul. Member s only ever touches slice [s] of every
+tensor, so members never interact (NaN included). Parameters are plain dicts of leaf tensors.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+Params = dict[str, Tensor]
+LN_EPS = 1e-12  # tf.contrib.layers.layer_norm's variance epsilon
+
+
+def glorot(fan_in: int, fan_out: int, gens: list[torch.Generator]) -> Tensor:
+    """Glorot-uniform kernels (S, in, out), one draw per member from its own generator."""
+    lim = math.sqrt(6.0 / (fan_in + fan_out))
+    return torch.stack([(torch.rand(fan_in, fan_out, generator=g) * 2 - 1) * lim for g in gens])
+
+
+def uniform(fan_in: int, fan_out: int, lim: float, gens: list[torch.Generator]) -> Tensor:
+    return torch.stack([(torch.rand(fan_in, fan_out, generator=g) * 2 - 1) * lim for g in gens])
+
+
+def dense_block(p: Params, name: str, fan_in: int, width: int, gens: list[torch.Generator],
+                layer_norm: bool) -> None:
+    """Adds the parameters of Dense(width) -> LayerNorm -> ReLU under ``name``."""
+    s = len(gens)
+    p[f"{name}.w"] = glorot(fan_in, width, gens)
+    p[f"{name}.b"] = torch.zeros(s, width)
+    if layer_norm:
+        p[f"{name}.ln_g"] = torch.ones(s, width)
+        p[f"{name}.ln_b"] = torch.zeros(s, width)
+
+
+def linear(x: Tensor, w: Tensor, b: Tensor) -> Tensor:
+    """x (S, B, in) @ w (S, in, out) + b (S, out)."""
+    return torch.baddbmm(b.unsqueeze(1), x, w)
+
+
+def block(p: Params, name: str, x: Tensor) -> Tensor:
+    """ReLU(LN(x W + b)); LN normalises the feature axis, then scales per member."""
+    h = linear(x, p[f"{name}.w"], p[f"{name}.b"])
+    g = p.get(f"{name}.ln_g")
+    if g is not None:
+        h = torch.addcmul(p[f"{name}.ln_b"].unsqueeze(1), F.layer_norm(h, h.shape[-1:], eps=LN_EPS),
+                          g.unsqueeze(1))
+    return torch.relu(h)
+
+
+def is_perturbable(name: str) -> bool:
+    """Parameter noise perturbs dense kernels and biases, never LayerNorm's gamma and beta."""
+    return ".ln_" not in name
+
+
+def member_slice(p: Params, s: int) -> Params:
+    return {k: v[s].clone() for k, v in p.items()}
+
+
+def stack_members(ps: list[Params]) -> Params:
+    return {k: torch.stack([q[k] for q in ps]) for k in ps[0]}

@@ -1,0 +1,104 @@
+"""Per-member checkpoints, written atomically at the end of every epoch.
+
+A member's folder holds ``ckpt.pt`` (networks, targets, optimisers, normaliser, noise, RNG and env
+states, counters, episode history: everything but the replay) and ``replay/*.bin``, append-only
+files of the transitions in the order they were stored. Each epoch appends only its new rows
+before ``ckpt.pt`` is replaced; the checkpoint records how many rows are valid, so rows appended
+by an epoch that crashed before its checkpoint are cut off on resume.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from roboaux_lab.agent.replay import PackReplay
+
+CKPT = "ckpt.pt"
+_TRANSITION_FIELDS = ("obs", "act", "rew", "term", "trunc", "fidx", "episode")
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be read; the message names the file."""
+
+
+def checkpoint_path(workdir: Path) -> Path:
+    return workdir / CKPT
+
+
+def has_checkpoint(workdir: Path) -> bool:
+    return checkpoint_path(workdir).exists()
+
+
+def save_member(workdir: Path, state: dict[str, Any], replay: PackReplay, s: int) -> Path:
+    workdir.mkdir(parents=True, exist_ok=True)
+    _append_replay(workdir / "replay", replay, s, state["replay_saved"])
+    state["replay_saved"] = {"count": int(replay.count[s]), "final_count": int(replay.final_count[s])}
+    path = checkpoint_path(workdir)
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("wb") as fh:
+        torch.save(state, fh, pickle_protocol=pickle.HIGHEST_PROTOCOL)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def load_member(workdir: Path) -> dict[str, Any]:
+    path = checkpoint_path(workdir)
+    try:
+        state = torch.load(path, weights_only=False)
+        state["replay_saved"]  # noqa: B018 - a truncated or foreign file fails here, not later
+    except FileNotFoundError:
+        raise CheckpointError(f"no checkpoint at {path}") from None
+    except Exception as e:
+        raise CheckpointError(f"corrupt checkpoint {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
+    return state
+
+
+def _append_replay(folder: Path, replay: PackReplay, s: int, saved: dict[str, int]) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    lo, hi = saved["count"], int(replay.count[s])
+    logical = np.arange(lo, hi) % replay.capacity
+    for name in _TRANSITION_FIELDS:
+        _append(folder / f"{name}.bin", getattr(replay, name)[s, logical])
+    flo, fhi = saved["final_count"], int(replay.final_count[s])
+    _append(folder / "final_obs.bin", replay.final_obs[s, np.arange(flo, fhi) % replay.capacity])
+
+
+def _append(path: Path, rows: np.ndarray) -> None:
+    with path.open("ab") as fh:
+        fh.write(np.ascontiguousarray(rows).tobytes())
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def load_replay(workdir: Path, replay: PackReplay, s: int, saved: dict[str, int]) -> None:
+    """Refill member s's ring from its files, trusting only the rows the checkpoint counted."""
+    folder = workdir / "replay"
+    count, final_count = saved["count"], saved["final_count"]
+    for name in _TRANSITION_FIELDS:
+        _load_rows(folder / f"{name}.bin", getattr(replay, name), s, count, replay.capacity)
+    _load_rows(folder / "final_obs.bin", replay.final_obs, s, final_count, replay.capacity)
+    replay.count[s], replay.final_count[s] = count, final_count
+
+
+def _load_rows(path: Path, target: np.ndarray, s: int, n: int, capacity: int) -> None:
+    row = target[s, 0]
+    row_bytes = row.nbytes
+    size = path.stat().st_size if path.exists() else 0
+    if size < n * row_bytes:
+        raise CheckpointError(f"replay file {path} holds {size // max(row_bytes, 1)} rows, checkpoint needs {n}")
+    if size > n * row_bytes:
+        with path.open("r+b") as fh:  # rows of an epoch that crashed before its checkpoint
+            fh.truncate(n * row_bytes)
+    keep = min(n, capacity)
+    first = n - keep
+    data = np.fromfile(path, dtype=target.dtype, count=keep * max(row.size, 1), offset=first * row_bytes)
+    data = data.reshape((keep, *target.shape[2:]))
+    target[s, np.arange(first, n) % capacity] = data
