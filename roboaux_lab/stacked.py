@@ -40,6 +40,10 @@ def dense_block(p: Params, name: str, fan_in: int, width: int, gens: list[torch.
 
 def linear(x: Tensor, w: Tensor, b: Tensor) -> Tensor:
     """x (S, B, in) @ w (S, in, out) + b (S, out)."""
+    if w.shape[-1] == 1:
+        # A matrix-vector product takes a gemv path for S = 1 and gemm for S > 1, which round
+        # differently; a product and a sum give each member the same bits in any pack.
+        return (x * w.transpose(1, 2)).sum(-1, keepdim=True) + b.unsqueeze(1)
     return torch.baddbmm(b.unsqueeze(1), x, w)
 
 
@@ -64,3 +68,51 @@ def member_slice(p: Params, s: int) -> Params:
 
 def stack_members(ps: list[Params]) -> Params:
     return {k: torch.stack([q[k] for q in ps]) for k in ps[0]}
+
+
+ALIGN = 16  # floats per AVX-512 register
+
+
+class FlatParams:
+    """Stacked parameters living in one (S, P) buffer, P padded to a multiple of 16.
+
+    Elementwise kernels (Adam, the target update) take a SIMD path for most elements and a
+    scalar path for the tail, which can round differently; with every member's segment a whole
+    number of registers, member s's bits do not depend on how many members share the buffer.
+    ``params`` are leaf views into the buffer, so in-place updates of ``flat`` are theirs.
+    """
+
+    def __init__(self, params: Params, requires_grad: bool = True) -> None:
+        first = next(iter(params.values()))
+        self.members = first.shape[0]
+        self.shapes = {k: tuple(v.shape[1:]) for k, v in params.items()}
+        self.sizes = {k: v[0].numel() for k, v in params.items()}
+        total = sum(self.sizes.values())
+        self.width = -(-total // ALIGN) * ALIGN
+        self.flat = torch.zeros(self.members, self.width)
+        self.params: Params = {}
+        self._views_of(self.flat, self.params)
+        with torch.no_grad():
+            for k, v in params.items():
+                self.params[k].copy_(v)
+        if requires_grad:
+            for v in self.params.values():
+                v.requires_grad_(True)
+
+    def _views_of(self, buf: Tensor, out: Params) -> None:
+        off = 0
+        for k, shape in self.shapes.items():
+            n = self.sizes[k]
+            out[k] = buf[:, off : off + n].view(self.members, *shape)
+            off += n
+
+    def flatten(self, grads: list[Tensor]) -> Tensor:
+        """Gradients of ``params`` (in order) laid out like ``flat``, zeros in the padding."""
+        buf = torch.zeros_like(self.flat)
+        views: Params = {}
+        self._views_of(buf, views)
+        torch._foreach_copy_(list(views.values()), grads)
+        return buf
+
+    def copy(self, requires_grad: bool = False) -> FlatParams:
+        return FlatParams({k: v.detach() for k, v in self.params.items()}, requires_grad)

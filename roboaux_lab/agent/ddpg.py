@@ -16,13 +16,13 @@ With aux.update = joint, step 3 is instead added to the losses of step 2.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import torch
 from torch import Tensor
 
+from roboaux_lab.agent.adam import StackedAdam
 from roboaux_lab.agent.networks import (
     actor,
     critic,
@@ -36,9 +36,7 @@ from roboaux_lab.agent.networks import (
 from roboaux_lab.config import Owner, RunConfig
 from roboaux_lab.losses import AUX_LOSSES, NORMALISERS, AuxBatch, AuxLoss, HeadShape, Normaliser
 from roboaux_lab.losses.combine import combine_aux
-from roboaux_lab.stacked import Params
-
-ADAM_BETAS = (0.9, 0.999)
+from roboaux_lab.stacked import FlatParams, Params
 
 
 @dataclass
@@ -69,24 +67,48 @@ def aux_owners(cfg: RunConfig) -> list[Owner]:
     return owners
 
 
+class Net:
+    """One network's parameters as two flat buffers: the representation g and the rest."""
+
+    def __init__(self, params: Params, requires_grad: bool = True) -> None:
+        self.repr = FlatParams({k: v for k, v in params.items() if k.startswith("repr.")}, requires_grad)
+        self.head = FlatParams({k: v for k, v in params.items() if not k.startswith("repr.")}, requires_grad)
+        self.params: Params = {**self.repr.params, **self.head.params}
+
+    @property
+    def parts(self) -> list[FlatParams]:
+        return [self.repr, self.head]
+
+    def copy(self) -> Net:
+        return Net({k: v.detach() for k, v in self.params.items()}, requires_grad=False)
+
+    def lerp_(self, source: Net, tau: float) -> None:
+        """theta' <- (1 - tau) theta' + tau theta, one kernel per buffer."""
+        with torch.no_grad():
+            for mine, theirs in zip(self.parts, source.parts, strict=True):
+                mine.flat.lerp_(theirs.flat, tau)
+
+
 class PackAgent:
     def __init__(self, cfg: RunConfig, obs_dim: int, act_dim: int, gens: list[torch.Generator]) -> None:
         self.cfg = cfg
-        d, net = cfg.ddpg, cfg.net
-        self.actor = _leaves(init_actor(obs_dim, act_dim, net, gens))
-        self.critic = _leaves(init_critic(obs_dim, act_dim, net, gens))
-        self.actor_t = {k: v.detach().clone() for k, v in self.actor.items()}
-        self.critic_t = {k: v.detach().clone() for k, v in self.critic.items()}
+        net = cfg.net
+        self.actor_net = Net(init_actor(obs_dim, act_dim, net, gens))
+        self.critic_net = Net(init_critic(obs_dim, act_dim, net, gens))
+        self.actor, self.critic = self.actor_net.params, self.critic_net.params
+        self.actor_t_net, self.critic_t_net = self.actor_net.copy(), self.critic_net.copy()
+        self.actor_t, self.critic_t = self.actor_t_net.params, self.critic_t_net.params
         self.losses: dict[str, AuxLoss] = {n: AUX_LOSSES.get(n)() for n in cfg.aux.losses}
         self.norm: Normaliser = NORMALISERS.get(cfg.norm.name)(cfg)
         self.owners = aux_owners(cfg)
         shape = HeadShape(net.width, act_dim, obs_dim, net.width, net.layer_norm)
-        self.heads: dict[str, Params] = {}  # "<owner>/<loss>" -> head parameters
+        self.head_nets: dict[str, FlatParams] = {}  # "<owner>/<loss>" -> head parameters
         for owner in self.owners:
             for name, loss in self.losses.items():
                 head = loss.init_head(shape, gens)
                 if head is not None:
-                    self.heads[f"{owner}/{name}"] = _leaves(head)
+                    self.head_nets[f"{owner}/{name}"] = FlatParams(head)
+        self.heads: dict[str, Params] = {k: h.params for k, h in self.head_nets.items()}
         self.needs = set().union(*(lo.needs for lo in self.losses.values())) if self.losses else set()
         self.pairs = bool(self.needs & {"zk", "zk1"})
         # predict alone never reached g in the released code (spec 7.3)
@@ -94,7 +116,6 @@ class PackAgent:
             not cfg.fidelity.legacy_predict_head_only)
         self._l2 = self._l2_coefficients()
         self._build_optimisers()
-        self.aux_steps = 0
 
     # --- set-up -------------------------------------------------------------------------------
 
@@ -110,29 +131,28 @@ class PackAgent:
     def owner_params(self, owner: Owner) -> Params:
         return self.actor if owner == "actor" else self.critic
 
-    def _aux_groups(self) -> list[dict[str, Any]]:
-        d = self.cfg.ddpg
-        lr = {"actor": d.actor_lr, "critic": d.actor_lr if self.cfg.fidelity.legacy_aux_lr_actor else d.critic_lr}
-        groups = []
-        for owner in self.owners:
-            params = [self.owner_params(owner)[k] for k in repr_keys(self.owner_params(owner))]
-            params = params if self.aux_trains_repr else []
-            params += [t for key, h in self.heads.items() if key.startswith(owner) for t in h.values()]
-            if params:
-                groups.append({"params": params, "lr": lr[owner]})
-        return groups
+    def _owner_net(self, owner: Owner) -> Net:
+        return self.actor_net if owner == "actor" else self.critic_net
+
+    def _owner_heads(self, owner: str) -> list[FlatParams]:
+        return [h for key, h in self.head_nets.items() if key.startswith(owner + "/")]
 
     def _build_optimisers(self) -> None:
-        d, joint = self.cfg.ddpg, self.cfg.aux.update == "joint"
-        head = {o: [t for key, h in self.heads.items() if key.startswith(o) for t in h.values()]
-                for o in ("actor", "critic")}
-        self.actor_vars = list(self.actor.values()) + (head["actor"] if joint else [])
-        self.critic_vars = list(self.critic.values()) + (head["critic"] if joint else [])
-        self.main_opt = _adam([{"params": self.actor_vars, "lr": d.actor_lr},
-                               {"params": self.critic_vars, "lr": d.critic_lr}], d.adam_eps)
-        groups = self._aux_groups() if not joint else []
-        self.aux_vars = [t for g in groups for t in g["params"]]
-        self.aux_opt = _adam(groups, d.adam_eps) if groups else None
+        d, fid, joint = self.cfg.ddpg, self.cfg.fidelity, self.cfg.aux.update == "joint"
+        self.actor_sets = self.actor_net.parts + (self._owner_heads("actor") if joint else [])
+        self.critic_sets = self.critic_net.parts + (self._owner_heads("critic") if joint else [])
+        self.main_opt = StackedAdam([(f.flat, d.actor_lr) for f in self.actor_sets]
+                                    + [(f.flat, d.critic_lr) for f in self.critic_sets],
+                                    d.adam_eps, fid.adam_tf_epsilon)
+        lr = {"actor": d.actor_lr, "critic": d.actor_lr if fid.legacy_aux_lr_actor else d.critic_lr}
+        groups: list[tuple[FlatParams, float]] = []
+        if not joint:
+            for owner in self.owners:
+                sets = [self._owner_net(owner).repr] if self.aux_trains_repr else []
+                groups += [(f, lr[owner]) for f in sets + self._owner_heads(owner)]
+        self.aux_sets = [f for f, _ in groups]
+        self.aux_opt = (StackedAdam([(f.flat, lr_) for f, lr_ in groups], d.adam_eps, fid.adam_tf_epsilon)
+                        if groups else None)
 
     # --- the update ---------------------------------------------------------------------------
 
@@ -189,23 +209,19 @@ class PackAgent:
                     actor_loss = actor_loss + aux
                 else:
                     critic_loss = critic_loss + aux
-        g_c = self.norm.grads(list(torch.autograd.grad(critic_loss.sum(), self.critic_vars)))
-        g_a = self.norm.grads(list(torch.autograd.grad(actor_loss.sum(), self.actor_vars)))
-        for t, g in zip(self.critic_vars + self.actor_vars, g_c + g_a, strict=True):
-            t.grad = g
-        self._step(self.main_opt)
+        g_c, flat_c = self._grads(critic_loss, self.critic_sets)
+        g_a, flat_a = self._grads(actor_loss, self.actor_sets)
+        self.main_opt.step(flat_a + flat_c)  # the optimiser's order: actor sets, then critic
         if record:
             stats.update({"train/loss_critic": critic_raw.detach(), "train/loss_actor": actor_raw.detach(),
                           "train/q_mean": q.detach().mean(-1)})
-            stats.update(_grad_stats("grads/critic", g_c))
-            stats.update(_grad_stats("grads/actor", g_a))
+            stats.update(_grad_stats("grads/critic", flat_c, self.critic_sets))
+            stats.update(_grad_stats("grads/actor", flat_a, self.actor_sets))
             stats.update({f"aux/{k}": v.detach() for k, v in joint_raw.items()})
         if self.aux_opt is not None:
             stats.update(self._aux_step(b, record, diagnose, g_a, g_c))
-        torch._foreach_lerp_(list(self.actor_t.values()), [t.detach() for t in self.actor.values()],
-                             cfg.ddpg.tau)
-        torch._foreach_lerp_(list(self.critic_t.values()), [t.detach() for t in self.critic.values()],
-                             cfg.ddpg.tau)
+        self.actor_t_net.lerp_(self.actor_net, cfg.ddpg.tau)
+        self.critic_t_net.lerp_(self.critic_net, cfg.ddpg.tau)
         stats["finite"] = torch.isfinite(critic_raw) & torch.isfinite(actor_raw)
         return stats
 
@@ -222,21 +238,19 @@ class PackAgent:
         stats: dict[str, Tensor] = {}
         if diagnose:
             stats.update(self._diagnose(raw, g_a, g_c))
-        grads = self.norm.grads(list(torch.autograd.grad(total.sum(), self.aux_vars)))
-        for t, g in zip(self.aux_vars, grads, strict=True):
-            t.grad = g
-        self._step(self.aux_opt)
+        _, flat = self._grads(total, self.aux_sets)
+        self.aux_opt.step(flat)
         if record:
             stats.update({f"aux/{k}": v.detach() for k, v in raw.items()})
-            stats.update(_grad_stats("grads/aux", grads))
+            stats.update(_grad_stats("grads/aux", flat, self.aux_sets))
         return stats
 
     def _diagnose(self, raw: dict[str, Tensor], g_a: list[Tensor], g_c: list[Tensor]) -> dict[str, Tensor]:
         """Per aux term: the L2 norm of its gradient on its owner's g and the cosine with the RL
         gradient there (the thesis' open question of why joint losses fail)."""
         out: dict[str, Tensor] = {}
-        rl = {"actor": dict(zip(self.actor_vars, g_a, strict=True)),
-              "critic": dict(zip(self.critic_vars, g_c, strict=True))}
+        rl = {"actor": dict(zip(_views(self.actor_sets), g_a, strict=True)),
+              "critic": dict(zip(_views(self.critic_sets), g_c, strict=True))}
         for key, value in raw.items():
             owner: Owner = "actor" if key.startswith("actor/") else "critic"
             params = [self.owner_params(owner)[k] for k in repr_keys(self.owner_params(owner))]
@@ -251,13 +265,18 @@ class PackAgent:
             out[f"grads/aux/{key}_cos"] = (flat * ref).sum(1) / (norm * ref.norm(dim=1)).clamp(min=1e-30)
         return out
 
-    def _step(self, opt: torch.optim.Optimizer) -> None:
-        if self.cfg.fidelity.adam_tf_epsilon:
-            # MpiAdam adds eps to sqrt(v); PyTorch adds it to sqrt(v_hat) = sqrt(v)/sqrt(1-b2^t).
-            t = int(next(iter(opt.state.values()))["step"]) + 1 if opt.state else 1
-            for g in opt.param_groups:
-                g["eps"] = self.cfg.ddpg.adam_eps / math.sqrt(1 - ADAM_BETAS[1] ** t)
-        opt.step()
+    def _grads(self, loss: Tensor, sets: list[FlatParams]) -> tuple[list[Tensor], list[Tensor]]:
+        """Gradients of loss.sum() on ``sets`` as applied (after the normaliser): per tensor and
+        laid out as the sets' flat buffers."""
+        views = _views(sets)
+        raw = torch.autograd.grad(loss.sum(), views, allow_unused=True)
+        grads = self.norm.grads([torch.zeros_like(v) if g is None else g for v, g in zip(views, raw, strict=True)])
+        flats, i = [], 0
+        for f in sets:
+            n = len(f.params)
+            flats.append(f.flatten(grads[i : i + n]))
+            i += n
+        return grads, flats
 
     # --- persistence --------------------------------------------------------------------------
 
@@ -269,7 +288,8 @@ class PackAgent:
         return {
             "actor": sl(self.actor), "critic": sl(self.critic), "actor_t": sl(self.actor_t),
             "critic_t": sl(self.critic_t), "heads": {k: sl(h) for k, h in self.heads.items()},
-            "main_opt": _opt_slice(self.main_opt, s), "aux_opt": _opt_slice(self.aux_opt, s),
+            "main_opt": self.main_opt.member_state(s),
+            "aux_opt": self.aux_opt.member_state(s) if self.aux_opt else None,
             "norm": _slice_tree(self.norm.state_dict(), s),
         }
 
@@ -281,49 +301,25 @@ class PackAgent:
             for key, h in self.heads.items():
                 for k, v in h.items():
                     v.copy_(torch.stack([st["heads"][key][k] for st in states]))
-        _opt_load(self.main_opt, [st["main_opt"] for st in states])
-        _opt_load(self.aux_opt, [st["aux_opt"] for st in states])
+        self.main_opt.load_member_states([st["main_opt"] for st in states])
+        if self.aux_opt is not None:
+            self.aux_opt.load_member_states([st["aux_opt"] for st in states])
         self.norm.load_state_dict(_stack_tree([st["norm"] for st in states]))
 
 
-def _leaves(p: Params) -> Params:
-    return {k: v.requires_grad_(True) for k, v in p.items()}
-
-
-def _adam(groups: list[dict[str, Any]], eps: float) -> torch.optim.Optimizer:
-    # fused: one kernel for every tensor; Adam is elementwise, so the member axis stays separate
-    return torch.optim.Adam(groups, betas=ADAM_BETAS, eps=eps, fused=True)
+def _views(sets: list[FlatParams]) -> list[Tensor]:
+    return [v for f in sets for v in f.params.values()]
 
 
 def _flat(ts: list[Tensor]) -> Tensor:
     return torch.cat([t.reshape(t.shape[0], -1) for t in ts], 1)
 
 
-def _grad_stats(prefix: str, grads: list[Tensor]) -> dict[str, Tensor]:
+def _grad_stats(prefix: str, flats: list[Tensor], sets: list[FlatParams]) -> dict[str, Tensor]:
     """mean |g| over the flat gradient (the code's grads/*, figure 8) and its L2 norm, per member."""
-    flat = _flat(grads).detach()
-    return {prefix: flat.abs().mean(1), f"{prefix}_l2": flat.norm(dim=1)}
-
-
-def _opt_slice(opt: torch.optim.Optimizer | None, s: int) -> dict[str, Any] | None:
-    if opt is None:
-        return None
-    sd = opt.state_dict()
-    return {"state": {i: {k: (v[s].clone() if torch.is_tensor(v) and v.dim() > 0 else v)
-                          for k, v in st.items()} for i, st in sd["state"].items()},
-            "param_groups": sd["param_groups"]}
-
-
-def _opt_load(opt: torch.optim.Optimizer | None, slices: list[dict[str, Any] | None]) -> None:
-    if opt is None:
-        return
-    first = slices[0]
-    assert first is not None
-    state = {}
-    for i, st in first["state"].items():
-        state[i] = {k: (torch.stack([sl["state"][i][k] for sl in slices])  # type: ignore[index]
-                        if torch.is_tensor(v) and v.dim() > 0 else v) for k, v in st.items()}
-    opt.load_state_dict({"state": state, "param_groups": first["param_groups"]})
+    flat = torch.cat(flats, 1) if len(flats) > 1 else flats[0]
+    count = sum(sum(f.sizes.values()) for f in sets)  # the padding holds zeros
+    return {prefix: flat.abs().sum(1) / count, f"{prefix}_l2": flat.norm(dim=1)}
 
 
 def _slice_tree(obj: Any, s: int) -> Any:

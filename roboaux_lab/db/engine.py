@@ -98,8 +98,9 @@ def make_engine(url: str, *, readonly: bool = False, create: bool = False) -> En
     if not create and not path.is_file():
         raise StoreNotFoundError(f"no database at {path} (a study run creates it)")
     mode = "ro" if readonly else ("rwc" if create else "rw")
-    uri = URL.create("sqlite+pysqlite", database=f"file:{quote(path.as_posix())}",
-                     query={"mode": mode, "uri": "true"})
+    uri = URL.create(
+        "sqlite+pysqlite", database=f"file:{quote(path.as_posix())}", query={"mode": mode, "uri": "true"}
+    )
     engine = create_engine(uri, connect_args={"timeout": BUSY_TIMEOUT_S})
     _install_sqlite_hooks(engine, readonly=readonly)
     return engine
@@ -162,19 +163,24 @@ def _newer_error(where: str, revision: str) -> SchemaError:
     )
 
 
-def check_schema(conn: Connection, where: str) -> None:
-    """Raise unless the database is exactly at this code's schema version.
+def check_schema(conn: Connection, where: str, *, allow_older: bool = False) -> str:
+    """Raise unless the database is at this code's schema version (or older, if ``allow_older``).
+
+    Returns:
+        The database's revision.
 
     Raises:
         SchemaError: Newer (upgrade the code), older (run :func:`init_db`), or unversioned.
     """
     revision = read_revision(conn)
     if revision == SCHEMA_VERSION:
-        return
+        return revision
     if revision is None:
         raise SchemaError(f"{where} has no roboaux schema (no alembic_version table); run init_db")
     if _newer(revision):
         raise _newer_error(where, revision)
+    if allow_older:
+        return revision
     raise SchemaError(
         f"{where} has schema version {revision}, older than this roboaux-lab's {SCHEMA_VERSION}: "
         "migrate it with `roboaux db migrate` (or init_db)"

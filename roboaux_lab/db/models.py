@@ -21,7 +21,6 @@ from sqlalchemy import (
     Enum,
     ForeignKey,
     Index,
-    Integer,
     MetaData,
     SmallInteger,
     String,

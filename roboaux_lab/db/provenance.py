@@ -40,8 +40,12 @@ def _git(*args: str) -> str | None:
     # Run where the package lives: that is the code being recorded, whatever the cwd.
     try:
         done = subprocess.run(
-            ["git", *args], cwd=Path(__file__).resolve().parent, capture_output=True, text=True,
-            timeout=_GIT_TIMEOUT_S, check=True,
+            ["git", *args],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=_GIT_TIMEOUT_S,
+            check=True,
         )
     except (OSError, subprocess.SubprocessError):
         return None
@@ -61,7 +65,7 @@ def collect_provenance() -> Provenance:
     status = _git("status", "--porcelain") if commit else None
     versions = {name: _version(dist) for name, dist in _PACKAGES.items()}
     return Provenance(
-        git_commit=commit.strip() or None if commit else None,
+        git_commit=(commit.strip() or None) if commit else None,
         git_dirty=bool(status.strip()) if status is not None else None,
         python_version=platform.python_version(),
         torch_version=versions["torch"],

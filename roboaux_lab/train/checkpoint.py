@@ -53,7 +53,7 @@ def load_member(workdir: Path) -> dict[str, Any]:
     path = checkpoint_path(workdir)
     try:
         state = torch.load(path, weights_only=False)
-        state["replay_saved"]  # noqa: B018 - a truncated or foreign file fails here, not later
+        state["replay_saved"]
     except FileNotFoundError:
         raise CheckpointError(f"no checkpoint at {path}") from None
     except Exception as e:

@@ -98,7 +98,7 @@ class PackTrainer:
                 obs, _ = env.reset(seed=c.seed)
                 self.members[s].obs = obs.astype(np.float32)
                 self.noise.perturb_member(self.agent.actor, self.pert, s, self.gens[s])
-            for s, (env, c) in enumerate(zip(self.eval_envs, cfgs, strict=True)):
+            for env, c in zip(self.eval_envs, cfgs, strict=False):
                 env.reset(seed=c.seed + EVAL_SEED_OFFSET)
 
     # --- main loop ----------------------------------------------------------------------------

@@ -1,0 +1,138 @@
+"""Claiming jobs and creating their attempts, inside the caller's write transaction.
+
+Resume is "copy forward": a new attempt of a job whose previous attempt stored epochs starts with a
+copy of that attempt's metrics and episodes up to its last epoch, so each attempt holds the job's
+whole curve so far and readers only ever look at one attempt per job.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sqlalchemy import insert, literal, select
+from sqlalchemy.orm import Session
+
+from roboaux_lab.db import queries as q
+from roboaux_lab.db.models import Artifact, Attempt, Episode, Job, Metric
+from roboaux_lab.db.provenance import Provenance
+from roboaux_lab.db.records import ClaimedJob
+
+
+@dataclass(frozen=True, slots=True)
+class ClaimRequest:
+    worker: str
+    pid: int
+    host: str
+    pack_max: int
+    job_filter: list[str] | None
+    max_retries: int
+    provenance: Provenance
+
+
+def claim(s: Session, sid: int, req: ClaimRequest) -> list[ClaimedJob]:
+    """Claim the first runnable job of the study and up to ``pack_max - 1`` runnable pack mates."""
+    latest = q.latest_attempts(s, q.study_hashes(sid))
+    claimed: list[ClaimedJob] = []
+    lead_pack: str | None = None
+    for h, pack_key in q.study_order(s, sid):
+        if len(claimed) >= req.pack_max:
+            break
+        if lead_pack not in (None, pack_key) or not q.runnable(latest.get(h), req.max_retries):
+            continue
+        if req.job_filter is not None and not any(h.startswith(f) for f in req.job_filter):
+            continue
+        # PostgreSQL: skip a job another coordinator is claiming right now (SQLite renders no
+        # FOR UPDATE: its write transaction is already exclusive). Re-read under the lock.
+        if s.scalar(select(Job.hash).where(Job.hash == h).with_for_update(skip_locked=True)) is None:
+            continue
+        now_latest = q.latest_attempts(s, [h]).get(h)
+        if not q.runnable(now_latest, req.max_retries):
+            continue
+        claimed.append(new_attempt(s, h, now_latest, req))
+        lead_pack = pack_key
+    return claimed
+
+
+def new_attempt(s: Session, h: str, prev: q.Latest | None, req: ClaimRequest) -> ClaimedJob:
+    prev_id = prev.attempt_id if prev else None
+    resumed = q.last_epoch(s, prev_id) if prev_id is not None else None
+    now, prov = q.utcnow(), req.provenance
+    att = Attempt(
+        job_hash=h,
+        attempt_no=prev.attempt_no + 1 if prev else 1,
+        state="running",
+        previous_attempt_id=prev_id,
+        resumed_from_epoch=resumed,
+        worker=req.worker,
+        host=req.host,
+        pid=req.pid,
+        created_at=now,
+        started_at=now,
+        heartbeat_at=now,
+        git_commit=prov.git_commit,
+        git_dirty=prov.git_dirty,
+        python_version=prov.python_version,
+        torch_version=prov.torch_version,
+        gymnasium_version=prov.gymnasium_version,
+        mujoco_version=prov.mujoco_version,
+        roboaux_version=prov.roboaux_version,
+        command=prov.command,
+    )
+    s.add(att)
+    s.flush()
+    if prev_id is not None and resumed is not None:
+        copy_forward(s, prev_id, att.id, resumed)
+    ckpt = lineage_checkpoint(s, prev_id, resumed)
+    config_json = s.scalar(select(Job.config_json).where(Job.hash == h))
+    assert config_json is not None
+    return ClaimedJob(
+        att.id,
+        att.attempt_no,
+        h,
+        config_json,
+        prev_id,
+        resumed,
+        ckpt[0] if ckpt else None,
+        ckpt[1] if ckpt else None,
+    )
+
+
+def copy_forward(s: Session, src: int, dst: int, upto: int) -> None:
+    """Copy attempt ``src``'s metrics and episodes of epochs <= ``upto`` into attempt ``dst``."""
+    tables = (
+        (Metric.__table__, ("epoch", "key_id", "value", "value_type")),
+        (Episode.__table__, ("epoch", "kind", "episode", "episode_return", "return_type", "length")),
+    )
+    for table, cols in tables:
+        rows = select(literal(dst), *(table.c[c] for c in cols)).where(
+            table.c.attempt_id == src, table.c.epoch <= upto
+        )
+        s.execute(insert(table).from_select(["attempt_id", *cols], rows))
+
+
+def lineage_checkpoint(s: Session, attempt_id: int | None, bound: int | None) -> tuple[str, int] | None:
+    """The newest checkpoint with epoch <= ``bound`` along the chain of resumed attempts.
+
+    An attempt's checkpoints stay valid up to the epoch the next attempt resumed from; an attempt
+    that started fresh (resumed_from_epoch None) ends the chain.
+    """
+    best: tuple[str, int] | None = None
+    while attempt_id is not None and bound is not None:
+        row = s.execute(
+            select(Artifact.path, Artifact.epoch)
+            .where(
+                Artifact.attempt_id == attempt_id,
+                Artifact.kind == "checkpoint",
+                Artifact.epoch.is_not(None),
+                Artifact.epoch <= bound,
+            )
+            .order_by(Artifact.epoch.desc(), Artifact.id.desc())
+            .limit(1)
+        ).first()
+        if row is not None and (best is None or row[1] > best[1]):
+            best = (row[0], row[1])
+        prev, resumed = s.execute(
+            select(Attempt.previous_attempt_id, Attempt.resumed_from_epoch).where(Attempt.id == attempt_id)
+        ).one()
+        attempt_id, bound = prev, (min(bound, resumed) if resumed is not None else None)
+    return best
