@@ -31,13 +31,14 @@ def make_env(env_id: str, kwargs: dict[str, Any] | None = None, **extra: Any) ->
     try:
         spec = gym.spec(env_id)
     except Exception:
-        close = difflib.get_close_matches(env_id, list(gym.registry), n=4, cutoff=0.5)
+        close = sorted(difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.6), reverse=True)
         hint = ", ".join(close) if close else ", ".join(THESIS_ENVS)
         raise EnvError(f"unknown gymnasium env {env_id!r}; did you mean: {hint}") from None
     with warnings.catch_warnings(), _quiet_fds():
         warnings.simplefilter("ignore")
         try:
-            env = gym.make(spec, **(kwargs or {}), **extra)
+            # the passive checker costs time every step and holds state a resumed env lacks
+            env = gym.make(spec, disable_env_checker=True, **(kwargs or {}), **extra)
         except Exception as e:
             raise EnvError(f"cannot make env {env_id!r}: {e}".splitlines()[0]) from None
     if not isinstance(env.action_space, gym.spaces.Box):

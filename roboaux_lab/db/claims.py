@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sqlalchemy import insert, literal, select
+from sqlalchemy import Integer, insert, literal, select
 from sqlalchemy.orm import Session
 
 from roboaux_lab.db import queries as q
@@ -104,7 +104,7 @@ def copy_forward(s: Session, src: int, dst: int, upto: int) -> None:
         (Episode.__table__, ("epoch", "kind", "episode", "episode_return", "return_type", "length")),
     )
     for table, cols in tables:
-        rows = select(literal(dst), *(table.c[c] for c in cols)).where(
+        rows = select(literal(dst, Integer), *(table.c[c] for c in cols)).where(
             table.c.attempt_id == src, table.c.epoch <= upto
         )
         s.execute(insert(table).from_select(["attempt_id", *cols], rows))

@@ -37,7 +37,7 @@ def _clear_errors() -> Iterator[None]:
         yield
     except (StoreError, ValueError, OSError, SQLAlchemyError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        Console(stderr=True).print(f"[bold red]error:[/bold red] [red]{escape(message)}[/red]")
+        Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/bold red] [red]{escape(message)}[/red]")
         raise typer.Exit(1) from None
 
 
@@ -49,7 +49,7 @@ def info(db: DbOption = None) -> None:
 
 
 def _info(url: str) -> None:
-    console = Console()
+    console = Console(soft_wrap=True)
     path = sqlite_path(url)
     engine = make_engine(url, readonly=True)  # never creates a file
     try:
@@ -92,7 +92,7 @@ def migrate(db: DbOption = None) -> None:
     """Create the store, or migrate it to this code's schema (studies do this before they start)."""
     with _clear_errors():
         url = init_db(db)
-        Console().print(f"{escape(display_name(url))} is at schema version {SCHEMA_VERSION}")
+        Console(soft_wrap=True).print(f"{escape(display_name(url))} is at schema version {SCHEMA_VERSION}")
 
 
 @db_app.command()
@@ -106,4 +106,4 @@ def export(
         from roboaux_lab.db.export import export as run_export  # pandas: load only when exporting
 
         for path in run_export(db, out, fmt):
-            Console().print(f"wrote {escape(str(path))}")
+            Console(soft_wrap=True).print(f"wrote {escape(str(path))}")

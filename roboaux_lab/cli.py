@@ -1,0 +1,101 @@
+"""The ``roboaux`` command line: thin commands over importable functions."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+from rich.console import Console
+
+from roboaux_lab.config import ConfigError, config_keys
+
+app = typer.Typer(
+    name="roboaux",
+    help="Robotic auxiliary losses for DDPG: train, run studies, query the store, draw the thesis' figures.",
+    rich_markup_mode="rich",
+    context_settings={"help_option_names": ["-h", "--help"]},
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+)
+err = Console(stderr=True)
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def clean_errors(fn: F) -> F:
+    """Turn the lab's known error types into one red line and a non-zero exit, no traceback."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from roboaux_lab.errors import KNOWN_ERRORS
+
+        try:
+            return fn(*args, **kwargs)
+        except KNOWN_ERRORS as e:
+            err.print(f"[bold red]error:[/] {e}", highlight=False, markup=True, soft_wrap=True)
+            raise typer.Exit(2) from None
+        except KeyboardInterrupt:
+            err.print("[yellow]interrupted[/]: the last checkpoint is kept; run the same command to resume")
+            raise typer.Exit(130) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", help="Print the version and exit.")] = False,
+) -> None:
+    """roboaux-lab: reproduce the thesis' experiments and figures from your own runs."""
+    if version:
+        from roboaux_lab import __version__
+
+        typer.echo(__version__)
+        raise typer.Exit()
+
+
+def parse_sets(values: list[str] | None) -> dict[str, Any]:
+    """--set key=value pairs; values are TOML scalars or arrays (true, 0.01, ["tc", "caus"])."""
+    import tomllib
+
+    out: dict[str, Any] = {}
+    for item in values or []:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise ConfigError(f"--set {item!r}: expected key=value; keys: {', '.join(config_keys())}")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = raw  # a bare word is a string
+    return out
+
+
+@app.command()
+@clean_errors
+def train(
+    env: Annotated[str, typer.Option(help="Gymnasium env id, e.g. HalfCheetah-v5.")] = "HalfCheetah-v5",
+    aux: Annotated[str, typer.Option(help="Aux losses, comma-separated: tc,prop,caus,repeat,predict; '' = none.")] = "",
+    apply: Annotated[str, typer.Option(help="Which representation the aux losses train: actor, critic, both.")] = "both",
+    norm: Annotated[str, typer.Option(help="Normaliser: none, clip, initial, continuous.")] = "continuous",
+    seed: Annotated[list[int] | None, typer.Option(help="Seed; repeat it to train several seeds as one pack.")] = None,
+    budget: Annotated[str, typer.Option(help="full (500 epochs), quick (50) or smoke (seconds).")] = "quick",
+    epochs: Annotated[int | None, typer.Option(help="Override the budget's number of epochs.")] = None,
+    profile: Annotated[str, typer.Option(help="thesis (text, bugs fixed) or code (bug-compatible).")] = "thesis",
+    set_: Annotated[list[str] | None, typer.Option("--set", help="Any config key=value (repeatable).")] = None,
+    out: Annotated[Path | None, typer.Option(help="JSON-lines metrics file (default: in the job folder).")] = None,
+    runs_dir: Annotated[Path, typer.Option(help="Where job folders (checkpoints, replay) go.")] = Path("runner"),
+    fresh: Annotated[bool, typer.Option(help="Ignore existing checkpoints and start over.")] = False,
+) -> None:
+    """Train one job (or one pack of seeds) with a progress bar; resumes from its checkpoint."""
+    from roboaux_lab.train.run import train_command
+
+    overrides = {"env.id": env, "aux.losses": [a for a in aux.split(",") if a], "aux.apply_to": apply,
+                 "norm.name": norm, **parse_sets(set_)}
+    train_command(seeds=seed or [0], budget=budget, epochs=epochs, profile=profile, overrides=overrides,
+                  out=out, runs_dir=runs_dir, fresh=fresh, console=Console())
+
+
+def main() -> None:  # pragma: no cover - python -m roboaux_lab
+    app(prog_name="roboaux", args=sys.argv[1:])

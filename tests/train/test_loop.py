@@ -1,0 +1,137 @@
+"""The epoch loop: determinism, packs, resume, divergence, metric keys."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from conftest import tiny
+
+from roboaux_lab.config import RunConfig
+from roboaux_lab.train.loop import PackError, PackTrainer, train_pack
+from roboaux_lab.train.sink import MemorySink
+
+TIMING = ("perf/", "total/duration")
+ALL_AUX = ["tc", "prop", "caus", "repeat", "predict"]
+
+
+def curves(sink: MemorySink, member: int) -> list[tuple[int, dict[str, float]]]:
+    return [(ep, {k: v for k, v in m.items() if not k.startswith(TIMING)})
+            for mem, ep, m in sink.epochs if mem == member]
+
+
+def assert_same(a: list[tuple[int, dict[str, float]]], b: list[tuple[int, dict[str, float]]]) -> None:
+    assert [ep for ep, _ in a] == [ep for ep, _ in b]
+    for (ep, ma), (_, mb) in zip(a, b, strict=True):
+        assert ma.keys() == mb.keys(), ep
+        for k in ma:
+            same = ma[k] == mb[k] or (math.isnan(ma[k]) and math.isnan(mb[k]))
+            assert same, f"epoch {ep} {k}: {ma[k]} != {mb[k]}"
+
+
+def test_same_config_and_seed_give_identical_metrics() -> None:
+    cfg = tiny(aux__losses=["caus", "tc"])
+    a, b = MemorySink(), MemorySink()
+    train_pack([cfg], a)
+    train_pack([cfg], b)
+    assert_same(curves(a, 0), curves(b, 0))
+    assert len(curves(a, 0)) == cfg.loop.epochs
+
+
+def test_another_seed_gives_another_curve() -> None:
+    a, b = MemorySink(), MemorySink()
+    train_pack([tiny(seed=0)], a)
+    train_pack([tiny(seed=1)], b)
+    assert a.curve(0, "train/loss_critic") != b.curve(0, "train/loss_critic")
+
+
+@pytest.mark.parametrize("profile", ["thesis", "code"])
+def test_a_pack_gives_each_member_its_solo_curve_bit_for_bit(profile: str) -> None:
+    cfgs = [tiny(profile, seed=s, aux__losses=ALL_AUX) for s in (3, 1, 2)]
+    pack = MemorySink()
+    train_pack(cfgs, pack)
+    for member, cfg in enumerate(cfgs):
+        solo = MemorySink()
+        train_pack([cfg], solo)
+        assert_same(curves(pack, member), curves(solo, 0))
+
+
+def test_pack_members_must_differ_only_in_seed() -> None:
+    with pytest.raises(PackError, match="differ only in seed"):
+        PackTrainer([tiny(seed=0), tiny(seed=1, ddpg__tau=0.01)], MemorySink())
+
+
+def _resume_matches(cfg: RunConfig, tmp_path: Path) -> None:
+    full = MemorySink()
+    train_pack([cfg], full)
+    part = MemorySink()
+    PackTrainer([cfg], part, [tmp_path]).run(should_stop=lambda: True)  # stops after epoch 1
+    assert [ep for _, ep, _ in part.epochs] == [1]
+    assert part.checkpoints and part.checkpoints[-1][1] == 1
+    rest = MemorySink()
+    trainer = PackTrainer([cfg], rest, [tmp_path])
+    assert trainer.epoch == 1
+    trainer.run()
+    assert_same(curves(part, 0) + curves(rest, 0), curves(full, 0))
+
+
+def test_resume_equals_uninterrupted(tmp_path: Path) -> None:
+    _resume_matches(tiny(aux__losses=ALL_AUX, loop__epochs=3), tmp_path)
+
+
+@pytest.mark.mujoco
+def test_resume_equals_uninterrupted_mid_episode_on_mujoco(tmp_path: Path) -> None:
+    # Hopper terminates at random times: the checkpoint falls mid-episode, so the simulator
+    # state itself must come back bit for bit.
+    cfg = tiny(env__id="Hopper-v5", aux__losses=["caus"], loop__epochs=3, loop__rollout_steps=150)
+    _resume_matches(cfg, tmp_path)
+
+
+def test_resume_cuts_replay_rows_of_an_epoch_that_crashed(tmp_path: Path) -> None:
+    cfg = tiny(loop__epochs=3)
+    PackTrainer([cfg], MemorySink(), [tmp_path]).run(should_stop=lambda: True)
+    obs_file = tmp_path / "replay" / "obs.bin"
+    good = obs_file.stat().st_size
+    with obs_file.open("ab") as fh:  # rows appended, then a crash before ckpt.pt was replaced
+        fh.write(b"\0" * 4 * 3 * 50)
+    trainer = PackTrainer([cfg], MemorySink(), [tmp_path])
+    assert obs_file.stat().st_size == good
+    assert int(trainer.replay.count[0]) == 400
+
+
+def test_a_diverged_member_is_frozen_and_the_others_go_on() -> None:
+    cfgs = [tiny(seed=0), tiny(seed=1)]
+    sink = MemorySink()
+    trainer = PackTrainer(cfgs, sink)
+    with torch.no_grad():
+        trainer.agent.critic_net.head.flat[1] = float("nan")  # member 1 only
+    result = trainer.run()
+    assert result.states == ["succeeded", "diverged"]
+    assert sink.ended[0][:3] == (1, "diverged", 1)
+    assert math.isnan(sink.curve(1, "train/loss_critic")[0])  # the diverged epoch is still logged
+    assert [ep for mem, ep, _ in sink.epochs if mem == 1] == [1]
+    solo = MemorySink()
+    train_pack([cfgs[0]], solo)
+    assert_same(curves(sink, 0), curves(solo, 0))
+
+
+def test_epoch_metrics_hold_the_documented_keys() -> None:
+    sink = MemorySink()
+    train_pack([tiny(aux__losses=["caus", "predict"], loop__train_steps=50)], sink)
+    _, epoch, metrics = sink.epochs[-1]
+    required = {
+        "rollout/return_history", "rollout/return", "rollout/episodes", "eval/return",
+        "train/loss_actor", "train/loss_critic", "grads/actor", "grads/critic", "grads/aux",
+        "grads/actor_l2", "grads/critic_l2", "grads/aux_l2", "noise/param_stddev", "noise/distance",
+        "perf/env_steps_per_s", "perf/updates_per_s", "aux/actor/caus", "aux/critic/caus",
+        "aux/critic/predict", "grads/aux/critic/caus_l2", "grads/aux/critic/caus_cos",
+        "grads/aux/actor/predict_l2",
+    }
+    assert required <= metrics.keys()
+    assert metrics["total/steps"] == 2 * 4 * 100
+    assert metrics["rollout/episodes"] == 4  # Pendulum: 200-step episodes
+    assert -1.0 <= metrics["grads/aux/critic/caus_cos"] <= 1.0
+    assert sink.episodes[-1][:3] == (0, epoch, "eval")
+    assert sink.episodes[-1][4] == [200]
