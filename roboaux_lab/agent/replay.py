@@ -25,6 +25,12 @@ class Sample(NamedTuple):
     mask: np.ndarray
 
 
+def done_flags(term: np.ndarray, trunc: np.ndarray, timeout_is_terminal: bool) -> np.ndarray:
+    """Where the TD target stops bootstrapping: at terminations only, or (gym's ``done``, as the
+    released code did) at time-limit truncations too."""
+    return term | trunc if timeout_is_terminal else term.copy()
+
+
 class PackReplay:
     def __init__(self, members: int, capacity: int, obs_dim: int, act_dim: int) -> None:
         s, c = members, capacity

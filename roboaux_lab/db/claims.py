@@ -13,7 +13,7 @@ from sqlalchemy import Integer, insert, literal, select
 from sqlalchemy.orm import Session
 
 from roboaux_lab.db import queries as q
-from roboaux_lab.db.models import Artifact, Attempt, Episode, Job, Metric
+from roboaux_lab.db.models import Artifact, Attempt, Base, Job
 from roboaux_lab.db.provenance import Provenance
 from roboaux_lab.db.records import ClaimedJob
 
@@ -99,11 +99,12 @@ def new_attempt(s: Session, h: str, prev: q.Latest | None, req: ClaimRequest) ->
 
 def copy_forward(s: Session, src: int, dst: int, upto: int) -> None:
     """Copy attempt ``src``'s metrics and episodes of epochs <= ``upto`` into attempt ``dst``."""
-    tables = (
-        (Metric.__table__, ("epoch", "key_id", "value", "value_type")),
-        (Episode.__table__, ("epoch", "kind", "episode", "episode_return", "return_type", "length")),
-    )
-    for table, cols in tables:
+    tables = {
+        "metrics": ("epoch", "key_id", "value", "value_type"),
+        "episodes": ("epoch", "kind", "episode", "episode_return", "return_type", "length"),
+    }
+    for name, cols in tables.items():
+        table = Base.metadata.tables[name]
         rows = select(literal(dst, Integer), *(table.c[c] for c in cols)).where(
             table.c.attempt_id == src, table.c.epoch <= upto
         )
@@ -129,8 +130,8 @@ def lineage_checkpoint(s: Session, attempt_id: int | None, bound: int | None) ->
             .order_by(Artifact.epoch.desc(), Artifact.id.desc())
             .limit(1)
         ).first()
-        if row is not None and (best is None or row[1] > best[1]):
-            best = (row[0], row[1])
+        if row is not None and row.epoch is not None and (best is None or row.epoch > best[1]):
+            best = (row.path, row.epoch)
         prev, resumed = s.execute(
             select(Attempt.previous_attempt_id, Attempt.resumed_from_epoch).where(Attempt.id == attempt_id)
         ).one()

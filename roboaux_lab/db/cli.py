@@ -37,7 +37,8 @@ def _clear_errors() -> Iterator[None]:
         yield
     except (StoreError, ValueError, OSError, SQLAlchemyError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/bold red] [red]{escape(message)}[/red]")
+        err = Console(stderr=True, soft_wrap=True)  # one line, however long the path
+        err.print(f"[bold red]error:[/bold red] [red]{escape(message)}[/red]")
         raise typer.Exit(1) from None
 
 

@@ -11,13 +11,14 @@ PostgreSQL needs nothing special; everything outside this module is portable SQL
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
-from sqlalchemy import URL, Connection, Engine, Table, create_engine, event, inspect, make_url, text
-from sqlalchemy.sql.dml import Insert
+from sqlalchemy import URL, Connection, Engine, create_engine, event, inspect, make_url, text
+from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.dialects.postgresql import Insert as PGInsert
+from sqlalchemy.dialects.sqlite import Insert as SQLiteInsert
 
 from roboaux_lab.db.errors import SchemaError, StoreError, StoreNotFoundError
 from roboaux_lab.db.models import SCHEMA_VERSION
@@ -93,7 +94,7 @@ def make_engine(url: str, *, readonly: bool = False, create: bool = False) -> En
     if path is None:
         engine = create_engine(url, pool_pre_ping=True)
         if readonly and engine.dialect.name == "postgresql":
-            engine = engine.execution_options(postgresql_readonly=True)  # type: ignore[assignment]
+            engine = engine.execution_options(postgresql_readonly=True)
         return engine
     if not create and not path.is_file():
         raise StoreNotFoundError(f"no database at {path} (a study run creates it)")
@@ -125,17 +126,17 @@ def _install_sqlite_hooks(engine: Engine, *, readonly: bool) -> None:
         conn.exec_driver_sql("BEGIN" if readonly else "BEGIN IMMEDIATE")
 
 
-def insert_for(conn: Connection) -> Callable[[Table], Insert]:
-    """The dialect's ``insert`` with ``on_conflict_do_update`` / ``_do_nothing`` (upserts)."""
+def upsert_insert(conn: Connection, table: Any) -> SQLiteInsert | PGInsert:
+    """``INSERT`` into ``table`` (a model or Table) with ``on_conflict_do_update``/``_do_nothing``.
+
+    Both SQLite (>= 3.24) and PostgreSQL spell upserts ``ON CONFLICT``; SQLAlchemy exposes them
+    through each dialect's own ``insert``, chosen here from the connection's dialect.
+    """
     name = conn.dialect.name
     if name == "sqlite":
-        from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-
-        return sqlite_insert  # type: ignore[return-value]
+        return sqlite.insert(table)
     if name == "postgresql":
-        from sqlalchemy.dialects.postgresql import insert as pg_insert
-
-        return pg_insert  # type: ignore[return-value]
+        return postgresql.insert(table)
     raise StoreError(f"unsupported database {name!r}: the store supports SQLite and PostgreSQL")
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 import pandas as pd
@@ -36,6 +36,8 @@ from roboaux_lab.db.models import (
     Study,
     StudyJob,
 )
+
+AnySelect: TypeAlias = "Select[*tuple[Any, ...]]"
 
 CURVE_COLUMNS = ["study", "arm", "env", "seed", "job", "epoch", "key", "value"]
 EPISODE_COLUMNS = ["study", "arm", "env", "seed", "job", "epoch", "kind", "episode", "return", "length"]
@@ -78,7 +80,7 @@ def _latest(states: Sequence[str]) -> Subquery:
     return select(a.c.id, a.c.job_hash, a.c.state).join(n, on).subquery("la")
 
 
-def _in_study(q: Select[Any], study: str | None) -> Select[Any]:
+def _in_study(q: AnySelect, study: str | None) -> AnySelect:
     q = q.outerjoin(StudyJob, StudyJob.job_hash == Job.hash).outerjoin(Study, Study.id == StudyJob.study_id)
     return q.where(Study.name == study) if study is not None else q
 
@@ -94,7 +96,7 @@ def _decode(stored: pd.Series, vtype: pd.Series) -> np.ndarray:
     return np.select(conds, [np.nan, np.inf, -np.inf, -0.0], stored.to_numpy(dtype=float, na_value=np.nan))
 
 
-def _read(q: Select[Any], conn: Connection, sort: list[str]) -> pd.DataFrame:
+def _read(q: AnySelect, conn: Connection, sort: list[str]) -> pd.DataFrame:
     df = pd.read_sql(q, conn)
     return df.sort_values(sort, na_position="last", kind="stable", ignore_index=True) if len(df) else df
 
@@ -122,7 +124,7 @@ def curves(
     """
     la = _latest(states)
     extra = [la.c.id.label("attempt"), la.c.state.label("state")] if with_attempt else []
-    q = (
+    q: AnySelect = (
         select(
             *_membership(), Metric.epoch, MetricKey.name.label("key"), Metric.value, Metric.value_type, *extra
         )

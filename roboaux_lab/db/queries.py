@@ -49,7 +49,7 @@ def study_id(s: Session, name: str, where: str) -> int:
     return sid
 
 
-def study_hashes(sid: int) -> Select[tuple[str]]:
+def study_hashes(sid: int) -> Select[str]:
     return select(StudyJob.job_hash).where(StudyJob.study_id == sid)
 
 
@@ -66,7 +66,7 @@ def study_order(s: Session, sid: int) -> list[tuple[str, str]]:
     return [(h, pk) for h, pk, _ in s.execute(q)]
 
 
-def latest_attempts(s: Session, hashes: Select[tuple[str]] | Iterable[str]) -> dict[str, Latest]:
+def latest_attempts(s: Session, hashes: Select[str] | Iterable[str]) -> dict[str, Latest]:
     """The latest attempt of each of ``hashes`` that has one."""
     a = Attempt
     failed = func.sum(case((a.state == "failed", 1), else_=0))

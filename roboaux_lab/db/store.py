@@ -33,7 +33,7 @@ from sqlalchemy.orm import Session
 from roboaux_lab.config import RunConfig
 from roboaux_lab.db import queries as q
 from roboaux_lab.db.claims import ClaimRequest, claim
-from roboaux_lab.db.engine import check_schema, display_name, insert_for, make_engine, resolve_url
+from roboaux_lab.db.engine import check_schema, display_name, make_engine, resolve_url, upsert_insert
 from roboaux_lab.db.errors import AttemptStateError, StoreError
 from roboaux_lab.db.models import (
     FINISHED_STATES,
@@ -135,8 +135,8 @@ class RunStore(StoreReads):
 
     def _engine(self, readonly: bool) -> Engine:
         if self._pid != os.getpid():  # forked: never touch the parent's pooled connections
-            for engine in self._engines.values():
-                engine.dispose(close=False)
+            for stale in self._engines.values():
+                stale.dispose(close=False)
             self._engines.clear()
             self._pid = os.getpid()
         engine = self._engines.get(readonly)
@@ -189,7 +189,7 @@ class RunStore(StoreReads):
         now = q.utcnow()
         study = s.scalars(select(Study).where(Study.name == name)).one_or_none()
         if study is None:
-            ins = insert_for(s.connection())(Study.__table__)
+            ins = upsert_insert(s.connection(), Study.__table__)
             s.execute(
                 ins.values(
                     name=name, spec_json=spec_json, created_at=now, updated_at=now
@@ -222,10 +222,10 @@ class RunStore(StoreReads):
         if len(arms) != len(cfgs):
             raise ValueError(f"{len(cfgs)} configs but {len(arms)} arms")
         now = q.utcnow()
-        rows = {}
-        for cfg in cfgs:
-            rows[cfg.config_hash()] = dict(
-                hash=cfg.config_hash(),
+        hashes = [cfg.config_hash() for cfg in cfgs]
+        rows = {
+            h: dict(
+                hash=h,
                 pack_key=cfg.without_seed().config_hash(),
                 env_id=cfg.env.id,
                 seed=cfg.seed,
@@ -235,11 +235,12 @@ class RunStore(StoreReads):
                 config_json=cfg.canonical_json(),
                 created_at=now,
             )
-        hashes = [cfg.config_hash() for cfg in cfgs]
+            for h, cfg in zip(hashes, cfgs, strict=True)
+        }
 
         def fn(s: Session) -> list[str]:
             if rows:
-                ins = insert_for(s.connection())(Job.__table__).on_conflict_do_nothing(
+                ins = upsert_insert(s.connection(), Job.__table__).on_conflict_do_nothing(
                     index_elements=["hash"]
                 )
                 s.execute(ins, list(rows.values()))
@@ -250,6 +251,8 @@ class RunStore(StoreReads):
         return self._tx(fn)
 
     def _link(self, s: Session, sid: int, hashes: list[str], arms: list[str | None]) -> None:
+        # PostgreSQL: one adder per study at a time, so positions stay unique (SQLite: already so).
+        s.execute(select(Study.id).where(Study.id == sid).with_for_update())
         rows = s.execute(select(StudyJob.job_hash, StudyJob.arm).where(StudyJob.study_id == sid))
         have = {(h, arm) for h, arm in rows}
         pos = s.scalar(select(func.max(StudyJob.position)).where(StudyJob.study_id == sid))
@@ -261,8 +264,9 @@ class RunStore(StoreReads):
             have.add((h, arm or ""))
             pos += 1
             links.append(dict(study_id=sid, job_hash=h, arm=arm or "", position=pos))
-        if links:
-            s.execute(insert(StudyJob), links)
+        if links:  # DO NOTHING: on PostgreSQL a concurrent adder may link the same job first
+            ins = upsert_insert(s.connection(), StudyJob.__table__)
+            s.execute(ins.on_conflict_do_nothing(index_elements=["study_id", "job_hash", "arm"]), links)
 
     # --- claiming ---------------------------------------------------------------------------
 
@@ -402,7 +406,7 @@ class RunStore(StoreReads):
             self._running(s, attempt_id).heartbeat_at = q.utcnow()
             ids = self._metric_key_ids(s, list(encoded))
             if encoded:
-                ins = insert_for(s.connection())(Metric.__table__)
+                ins = upsert_insert(s.connection(), Metric.__table__)
                 stmt = ins.on_conflict_do_update(
                     index_elements=["attempt_id", "epoch", "key_id"],
                     set_={"value": ins.excluded.value, "value_type": ins.excluded.value_type},
@@ -422,7 +426,7 @@ class RunStore(StoreReads):
         ids = {n: self._key_ids[n] for n in names if n in self._key_ids}
         missing = [n for n in names if n not in ids]
         if missing:
-            ins = insert_for(s.connection())(MetricKey.__table__).on_conflict_do_nothing(
+            ins = upsert_insert(s.connection(), MetricKey.__table__).on_conflict_do_nothing(
                 index_elements=["name"]
             )
             s.execute(ins, [{"name": n} for n in missing])

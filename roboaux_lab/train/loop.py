@@ -28,7 +28,7 @@ from roboaux_lab.agent.envs import action_scaler, env_dims, get_env_state, make_
 from roboaux_lab.agent.networks import actor
 from roboaux_lab.agent.noise import PackParamNoise
 from roboaux_lab.agent.obs_norm import PackObsNorm, normalise
-from roboaux_lab.agent.replay import PackReplay
+from roboaux_lab.agent.replay import PackReplay, done_flags
 from roboaux_lab.config import RunConfig
 from roboaux_lab.train import checkpoint as ckpt
 from roboaux_lab.train.sink import MetricSink
@@ -212,9 +212,7 @@ class PackTrainer:
             parts += [rp.obs[rows, k], rp.next_obs(k)]
         x = normalise(torch.from_numpy(np.concatenate(parts, 1)), self._mean, self._inv_std, cfg.ddpg.obs_clip)
         xs = x.split(batch_size, 1)
-        done = rp.term[rows, j]
-        if cfg.fidelity.timeout_is_terminal:
-            done = done | rp.trunc[rows, j]  # gym's done: no bootstrap through time limits
+        done = done_flags(rp.term[rows, j], rp.trunc[rows, j], cfg.fidelity.timeout_is_terminal)
         return TrainBatch(
             obs0=xs[0], obs1=xs[1], obsk=xs[2] if self.agent.pairs else None,
             obsk1=xs[3] if self.agent.pairs else None,

@@ -1,0 +1,91 @@
+"""Replay: one copy per observation, pair sampling, episode boundaries, time limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from roboaux_lab.agent.replay import PackReplay, done_flags
+
+
+def filled(n: int, episode_len: int, capacity: int = 10_000, members: int = 1) -> PackReplay:
+    """Observation of step t is [t]; every episode_len steps the episode is truncated."""
+    rp = PackReplay(members, capacity, 1, 1)
+    for s in range(members):
+        ep = 0
+        for t in range(n):
+            end = (t + 1) % episode_len == 0
+            rp.add(s, np.array([t], np.float32), np.array([0.5], np.float32), float(t),
+                   np.array([t + 1 if not end else -(t + 1)], np.float32), False, end, ep)
+            ep += end
+    return rp
+
+
+def test_next_obs_follows_the_sequence_and_uses_the_stored_final_obs_at_episode_ends() -> None:
+    rp = filled(50, episode_len=10)
+    idx = np.array([[0, 8, 9, 19, 23]])
+    # inside an episode s_{t+1} is the next row; at an end it is the stored terminal observation
+    assert rp.next_obs(idx)[0, :, 0].tolist() == [1, 9, -10, -20, 24]
+    assert int(rp.final_count[0]) == 5
+
+
+def test_pair_offsets_lie_in_100_to_200_and_pairs_within_the_buffer() -> None:
+    rp = filled(3000, episode_len=1000)
+    rngs = [np.random.default_rng(0)]
+    smp = rp.sample(rngs, 4096, 100, 200, legacy_range=False, cross_episodes=True)
+    off = (smp.k - smp.j)[smp.mask]
+    assert off.min() == 100 and off.max() == 200
+    assert set(np.unique(off)) == set(range(100, 201))  # uniform on {100..200}, both ends included
+    assert smp.j.min() == 0 and smp.j.max() <= 3000 - 2  # the newest s_{t+1} is not stored yet
+    assert (smp.k[smp.mask] <= 3000 - 2).all()
+    late = smp.j > 2998 - 100  # no k within the buffer exists for these: never a valid pair
+    assert late.any() and not smp.mask[late].any()
+    assert smp.mask[smp.j <= 2998 - 200].all()  # every offset fits: always valid
+
+
+def test_pairs_across_an_episode_boundary_are_masked_unless_allowed() -> None:
+    rp = filled(3000, episode_len=300)
+    rngs = lambda: [np.random.default_rng(1)]  # noqa: E731
+    same = rp.sample(rngs(), 4096, 100, 200, legacy_range=False, cross_episodes=False)
+    cross = rp.sample(rngs(), 4096, 100, 200, legacy_range=False, cross_episodes=True)
+    np.testing.assert_array_equal(same.j, cross.j)
+    ep = rp.episode[0]
+    assert (ep[same.j[same.mask]] == ep[same.k[same.mask]]).all()
+    assert (ep[same.j[~same.mask]] != ep[same.k[~same.mask]]).any()
+    assert cross.mask.sum() > same.mask.sum()
+
+
+def test_legacy_range_is_sampletwice() -> None:
+    rp = filled(1000, episode_len=1000)
+    smp = rp.sample([np.random.default_rng(2)], 20_000, 100, 200, legacy_range=True, cross_episodes=True)
+    # j ~ U[1, N - 202] inclusive: index 0 and the newest ~200 transitions are never drawn
+    assert smp.j.min() == 1 and smp.j.max() == 1000 - 202
+    assert smp.mask.all()
+
+
+def test_ring_keeps_the_newest_transitions() -> None:
+    rp = filled(130, episode_len=1000, capacity=100)
+    assert rp.size(0) == 100
+    smp = rp.sample([np.random.default_rng(3)], 5000, 1, 1, legacy_range=False, cross_episodes=True)
+    values = rp.obs[0, smp.j, 0]
+    assert values.min() == 30 and values.max() == 128
+    assert (rp.next_obs(smp.j[None, 0])[0, :, 0] == rp.obs[0, smp.j[0], 0] + 1).all()
+
+
+def test_members_sample_from_their_own_rows_and_generators() -> None:
+    rp = filled(500, episode_len=1000, members=2)
+    rp.obs[1] += 10_000
+    smp = rp.sample([np.random.default_rng(5), np.random.default_rng(5)], 64, 100, 200,
+                    legacy_range=False, cross_episodes=True)
+    np.testing.assert_array_equal(smp.j[0], smp.j[1])
+    rows = np.arange(2)[:, None]
+    assert (rp.obs[rows, smp.j][1] - rp.obs[rows, smp.j][0] == 10_000).all()
+
+
+@pytest.mark.parametrize(("timeout_is_terminal", "expected"), [(False, [0, 1, 0]), (True, [0, 1, 1])])
+def test_done_stops_bootstrapping_at_terminations_and_optionally_at_time_limits(
+    timeout_is_terminal: bool, expected: list[int]
+) -> None:
+    term = np.array([False, True, False])
+    trunc = np.array([False, False, True])
+    assert done_flags(term, trunc, timeout_is_terminal).astype(int).tolist() == expected

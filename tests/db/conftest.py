@@ -1,0 +1,70 @@
+"""Fixtures for the store's contract tests: a fresh database per test, on every backend configured.
+
+SQLite (a temporary file) always runs. Set ROBOAUX_TEST_PG_URL (e.g.
+postgresql+psycopg://user:pw@localhost/roboaux_test) to run the same tests against PostgreSQL; that
+database is wiped before each test.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from sqlalchemy import create_engine, text
+
+from roboaux_lab.config import BUDGETS, RunConfig, apply_overrides
+from roboaux_lab.db import RunStore, init_db
+from roboaux_lab.db.models import Base
+
+PG_ENV = "ROBOAUX_TEST_PG_URL"
+BACKENDS = ["sqlite"] + (["postgresql"] if os.environ.get(PG_ENV) else [])
+
+
+def make_cfg(seed: int = 0, **overrides: Any) -> RunConfig:
+    """A smoke-budget config with dotted overrides (no make_config: its name check imports torch)."""
+    return apply_overrides(RunConfig(budget="smoke"), {**BUDGETS["smoke"], "seed": seed, **overrides})
+
+
+def _wipe_pg(url: str) -> None:
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        conn.execute(text("DROP VIEW IF EXISTS curves, runs"))
+        Base.metadata.drop_all(conn)
+        conn.execute(text("DROP TABLE IF EXISTS alembic_version"))
+    engine.dispose()
+
+
+@pytest.fixture(autouse=True)
+def _no_env_db(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("ROBOAUX_DB", raising=False)
+
+
+@pytest.fixture(params=BACKENDS)
+def fresh_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """A URL with no store behind it yet (SQLite: no file; PostgreSQL: an emptied database)."""
+    if request.param == "postgresql":
+        url = os.environ[PG_ENV]
+        _wipe_pg(url)
+        return url
+    return f"sqlite:///{tmp_path / 'store.sqlite'}"
+
+
+@pytest.fixture
+def db_url(fresh_url: str) -> str:
+    """An initialised, empty store."""
+    return init_db(fresh_url)
+
+
+@pytest.fixture
+def store(db_url: str) -> Iterator[RunStore]:
+    with RunStore(db_url) as s:
+        yield s
+
+
+@pytest.fixture
+def sqlite_url(tmp_path: Path) -> str:
+    """An initialised SQLite store, for tests of SQLite-only behaviour (files, read-only URIs)."""
+    return init_db(f"sqlite:///{tmp_path / 'store.sqlite'}")

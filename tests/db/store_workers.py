@@ -1,0 +1,42 @@
+"""Worker functions for the multi-process tests; top-level so spawned processes can import them."""
+
+from __future__ import annotations
+
+import os
+
+from roboaux_lab.config import RunConfig
+from roboaux_lab.db import RunStore, init_db
+
+KEYS = 10
+
+
+def metrics(epoch: int) -> dict[str, float]:
+    return {f"k/{i}": epoch + i / 100 for i in range(KEYS)}
+
+
+def study_run(url: str, study: str, cfgs: list[RunConfig], worker: str, epochs: int) -> list[str]:
+    """What one `roboaux study run` does: init, add the grid, then claim and run jobs until none is left."""
+    init_db(url)
+    done = []
+    with RunStore(url) as store:
+        store.add_jobs(cfgs, study)
+        while jobs := store.claim_next(study, worker, os.getpid(), "host"):
+            (job,) = jobs
+            for epoch in range(1, epochs + 1):
+                store.log_epoch(job.attempt_id, epoch, metrics(epoch))
+                if epoch % 10 == 0:
+                    store.heartbeat([job.attempt_id])
+            store.log_episodes(job.attempt_id, epochs, "eval", [1.0, 2.0], [10, 20])
+            store.finish_attempt(job.attempt_id, "succeeded")
+            done.append(job.job_hash)
+    return done
+
+
+def slow_writer(url: str, study: str, epochs: int) -> int:
+    """Log ``epochs`` epochs of the study's one job while someone else reads."""
+    with RunStore(url) as store:
+        (job,) = store.claim_next(study, "writer", os.getpid(), "host")
+        for epoch in range(1, epochs + 1):
+            store.log_epoch(job.attempt_id, epoch, metrics(epoch))
+        store.finish_attempt(job.attempt_id, "succeeded")
+    return epochs

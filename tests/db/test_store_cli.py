@@ -1,0 +1,93 @@
+"""`roboaux db info|export|migrate` through Typer's CliRunner on the sub-app."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from conftest import make_cfg
+from sqlalchemy import create_engine
+from typer.testing import CliRunner
+
+from roboaux_lab.db import SCHEMA_VERSION, RunStore
+from roboaux_lab.db.cli import db_app
+from roboaux_lab.db.export import TABLES
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def filled(sqlite_url: str) -> str:
+    with RunStore(sqlite_url) as store:
+        store.add_jobs([make_cfg(0), make_cfg(1)], "grid", ["a", "a"])
+        (job,) = store.claim_next("grid", "w0", os.getpid(), "h")
+        store.log_epoch(job.attempt_id, 1, {"rollout/return_history": 1.5, "x": math.nan})
+        store.log_epoch(job.attempt_id, 2, {"rollout/return_history": math.inf, "x": -0.0})
+        store.finish_attempt(job.attempt_id, "succeeded")
+    return sqlite_url
+
+
+def test_info_shows_path_schema_and_counts(filled: str) -> None:
+    res = runner.invoke(db_app, ["info", "--db", filled])
+    assert res.exit_code == 0, res.output
+    assert filled.removeprefix("sqlite:///") in res.stdout
+    assert f"schema   {SCHEMA_VERSION}" in res.stdout
+    assert "1 studies, 2 jobs, 1 attempts, 4 metric rows" in res.stdout
+    assert "attempts succeeded 1" in res.stdout
+    assert "grid" in res.stdout and "pending" in res.stdout
+
+
+def test_info_reads_the_environment_variable(filled: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("ROBOAUX_DB", filled)
+    res = runner.invoke(db_app, ["info"])
+    assert res.exit_code == 0 and filled.removeprefix("sqlite:///") in res.stdout
+
+
+def test_info_on_missing_file_fails_cleanly_and_creates_nothing(tmp_path: Path) -> None:
+    path = tmp_path / "db" / "missing.sqlite"
+    res = runner.invoke(db_app, ["info", "--db", str(path)])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == f"error: no database at {path} (a study run creates it)"
+    assert "Traceback" not in res.output and not path.parent.exists()
+
+
+def test_info_on_newer_schema_fails_cleanly(filled: str) -> None:
+    engine = create_engine(filled)
+    with engine.begin() as conn:
+        conn.exec_driver_sql("UPDATE alembic_version SET version_num = '0042'")
+    engine.dispose()
+    res = runner.invoke(db_app, ["info", "--db", filled])
+    assert res.exit_code == 1 and res.stderr.startswith("error: ")
+    assert "0042" in res.stderr and "newer" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_export_writes_tables_and_tidy_frames(filled: str, tmp_path: Path, fmt: str) -> None:
+    out = tmp_path / "export"
+    res = runner.invoke(db_app, ["export", "--db", filled, "--format", fmt, "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in out.iterdir()) == sorted(f"{n}.{fmt}" for n in [*TABLES, "curves", "runs"])
+    read = pd.read_csv if fmt == "csv" else pd.read_parquet
+    df = read(out / f"curves.{fmt}").set_index(["epoch", "key"])["value"]
+    assert df[(1, "rollout/return_history")] == 1.5 and df[(2, "rollout/return_history")] == math.inf
+    assert math.isnan(df[(1, "x")])
+    assert len(read(out / f"metrics.{fmt}")) == 4
+    assert read(out / f"runs.{fmt}")["state"].tolist() == ["succeeded", "pending"]
+    assert len(read(out / f"artifacts.{fmt}")) == 0  # empty tables still get a file
+
+
+def test_export_unknown_format_fails_cleanly(filled: str, tmp_path: Path) -> None:
+    res = runner.invoke(db_app, ["export", "--db", filled, "--format", "xlsx", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == "error: unknown export format 'xlsx'; valid: csv, parquet"
+    assert not (tmp_path / "o").exists()
+
+
+def test_migrate_creates_a_store(tmp_path: Path) -> None:
+    path = tmp_path / "new.sqlite"
+    res = runner.invoke(db_app, ["migrate", "--db", str(path)])
+    assert res.exit_code == 0 and path.is_file()
+    assert runner.invoke(db_app, ["info", "--db", str(path)]).exit_code == 0
