@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import re
 from typing import Any
 
 import pytest
@@ -83,9 +84,9 @@ def test_overrides_beat_profile() -> None:
 
 
 def test_unknown_profile_and_budget() -> None:
-    with pytest.raises(ConfigError, match="unknown profile 'paper'.*thesis, code"):
+    with pytest.raises(ConfigError, match=r"unknown profile 'paper'.*thesis, code"):
         make_config(profile="paper")
-    with pytest.raises(ConfigError, match="unknown budget 'huge'.*full, quick, smoke"):
+    with pytest.raises(ConfigError, match=r"unknown budget 'huge'.*full, quick, smoke"):
         make_config(budget="huge")
 
 
@@ -133,7 +134,7 @@ def test_unknown_key_names_it_and_lists_valid_keys() -> None:
 
 
 def test_unknown_section() -> None:
-    with pytest.raises(ConfigError, match="'optim.lr'"):
+    with pytest.raises(ConfigError, match=re.escape("'optim.lr'")):
         make_config(overrides={"optim.lr": 0.1})
 
 
@@ -158,7 +159,7 @@ def test_unknown_section() -> None:
     ],
 )
 def test_wrong_type_raises(key: str, value: Any) -> None:
-    with pytest.raises(ConfigError, match=key.split(".")[0]):
+    with pytest.raises(ConfigError, match=re.escape(f"'{key}'")):
         make_config(overrides={key: value})
 
 
@@ -192,7 +193,7 @@ def test_unknown_normaliser_lists_choices() -> None:
 def test_unknown_weight_name() -> None:
     with pytest.raises(ConfigError, match="curiosity"):
         make_config(overrides={"aux.losses": ["tc"], "aux.weights": {"curiosity": 1.0}})
-    with pytest.raises(ConfigError, match="aux.weights"):
+    with pytest.raises(ConfigError, match=re.escape("aux.weights")):
         make_config(overrides={"aux.losses": ["tc"], "aux.weights": {"caus": 1.0}})
 
 
@@ -290,7 +291,7 @@ def test_config_keys_cover_sections() -> None:
 )
 @pytest.mark.parametrize("value", [0, -1])
 def test_check_values_rejects_non_positive_sizes(key: str, value: int) -> None:
-    with pytest.raises(ConfigError, match=f"'{key}' must be positive"):
+    with pytest.raises(ConfigError, match=re.escape(f"'{key}' must be positive")):
         make_config(overrides={key: value})
 
 
@@ -298,7 +299,7 @@ def test_check_values_direct() -> None:
     cfg = make_config()
     check_values(cfg)  # the defaults pass
     bad = dataclasses.replace(cfg, ddpg=dataclasses.replace(cfg.ddpg, batch_size=0))
-    with pytest.raises(ConfigError, match="ddpg.batch_size"):
+    with pytest.raises(ConfigError, match=re.escape("ddpg.batch_size")):
         check_values(bad)
 
 

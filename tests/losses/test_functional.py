@@ -173,7 +173,8 @@ def test_prop_masked_pair_changes_nothing() -> None:
     ref = proportionality(z0j, z1j, aj, z0k, z1k, ak, mask=mask)
     assert_close(proportionality(z0j, z1j, aj, z0k, z1k_changed, ak, mask=mask), ref)
     # ...while without the mask the change shows
-    assert not torch.allclose(proportionality(z0j, z1j, aj, z0k, z1k_changed, ak), proportionality(*_prop_batch()))
+    unmasked = proportionality(z0j, z1j, aj, z0k, z1k_changed, ak)
+    assert not torch.allclose(unmasked, proportionality(*_prop_batch()))
 
 
 # --- causality --------------------------------------------------------------------------------
