@@ -333,6 +333,9 @@ def check_values(cfg: RunConfig) -> None:
     for key, v in positive.items():
         if v <= 0:
             raise ConfigError(f"config key {key!r} must be positive, got {v}")
+    if lp.train_steps < 0 or lp.eval_every < 0 or (lp.eval_every and lp.eval_episodes < 1):
+        raise ConfigError("config keys 'loop.train_steps', 'loop.eval_every' must be >= 0 and "
+                          "'loop.eval_episodes' >= 1 when evaluating")
     if not 0 <= lp.warmup_cycles < lp.cycles * lp.epochs:
         raise ConfigError("config key 'loop.warmup_cycles' must leave at least one training cycle")
     if not 1 <= a.pair_min <= a.pair_max:

@@ -361,31 +361,24 @@ class RunStore(StoreReads):
 
         def fn(s: Session) -> int:
             now = q.utcnow()
-            stale = now - dt.timedelta(seconds=stale_after_s)
-            ids = set(
-                s.scalars(
-                    select(Attempt.id).where(
-                        Attempt.state == "running",
-                        (Attempt.heartbeat_at < stale) | Attempt.heartbeat_at.is_(None),
-                    )
-                )
+            running = select(Attempt.id, Attempt.pid, Attempt.host, Attempt.heartbeat_at).where(
+                Attempt.state == "running"
             )
-            if host is not None:
-                rows = s.execute(
-                    select(Attempt.id, Attempt.pid).where(Attempt.state == "running", Attempt.host == host)
+            stale = now - dt.timedelta(seconds=stale_after_s)
+            reasons: dict[int, str] = {}
+            for att_id, pid, att_host, beat in s.execute(running):
+                if beat is None or beat < stale:
+                    reasons[att_id] = f"lost: no heartbeat for {stale_after_s:g} s"
+                elif host is not None and att_host == host and pid is not None and not _pid_alive(pid):
+                    reasons[att_id] = f"lost: process {pid} on {host} is gone"
+            lost = 0
+            for att_id, reason in reasons.items():  # still running: it may have finished meanwhile
+                still = (Attempt.id == att_id) & (Attempt.state == "running")
+                done = s.execute(
+                    update(Attempt).where(still).values(state="lost", ended_at=now, error=reason)
                 )
-                ids |= {i for i, pid in rows if pid is not None and not _pid_alive(pid)}
-            if ids:
-                s.execute(
-                    update(Attempt)
-                    .where(Attempt.id.in_(ids), Attempt.state == "running")
-                    .values(
-                        state="lost",
-                        ended_at=now,
-                        error=f"lost: no heartbeat for {stale_after_s:g} s or process gone",
-                    )
-                )
-            return len(ids)
+                lost += done.rowcount  # type: ignore[attr-defined]
+            return lost
 
         return self._tx(fn)
 

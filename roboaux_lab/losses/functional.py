@@ -37,8 +37,9 @@ def _batch_mean(per_sample: Tensor, mask: Tensor | None) -> Tensor:
     return (per_sample * m).sum(-1) / m.sum(-1).clamp(min=1.0)
 
 
-def _flat_r(r: Tensor) -> Tensor:
-    return r.squeeze(-1) if r.dim() >= 2 and r.shape[-1] == 1 else r
+def _flat_r(r: Tensor, a: Tensor) -> Tensor:
+    """(..., B, 1) -> (..., B); the action (..., B, A) tells the two forms apart (B may be 1)."""
+    return r.squeeze(-1) if r.dim() == a.dim() else r
 
 
 def temporal_coherence(z0: Tensor, z1: Tensor, a: Tensor, lam: float = 10.0) -> Tensor:
@@ -71,7 +72,7 @@ def causality(
 
     States where the same action gave different rewards must be told apart.
     """
-    dr2 = (_flat_r(r_k) - _flat_r(r_j)).square()
+    dr2 = (_flat_r(r_k, a_k) - _flat_r(r_j, a_j)).square()
     return _batch_mean(similarity(z_k - z_j, lam) * similarity(a_k - a_j, lam) * dr2, mask)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 import torch.nn.functional as F
-from conftest import tiny
+from lab_fixtures import tiny
 from torch import Tensor
 
 from roboaux_lab.agent.ddpg import PackAgent, TrainBatch, aux_owners
@@ -113,7 +113,9 @@ def _aux_grad_owners(cfg: RunConfig) -> set[str]:
     ("actor", {"actor.repr"}),
     ("both", {"actor.repr", "critic.repr"}),
 ])
-def test_an_aux_loss_reaches_only_the_representation_it_is_applied_to(apply_to: str, expected: set[str]) -> None:
+def test_an_aux_loss_reaches_only_the_representation_it_is_applied_to(
+    apply_to: str, expected: set[str]
+) -> None:
     assert _aux_grad_owners(tiny(aux__losses=["caus", "tc"], aux__apply_to=apply_to)) == expected
 
 

@@ -249,12 +249,9 @@ def test_caus_stacked_rewards_as_column() -> None:
 
 
 def test_caus_stacked_batch_of_one_members_do_not_mix() -> None:
-    # BUG in roboaux_lab/losses/functional.py::_flat_r (code under test, not fixed here):
-    # stacked rewards (S, B) with B = 1 have shape (S, 1), which _flat_r takes for the (B, 1)
-    # column form and squeezes to (S,). (r_k - r_j)^2 is then (S,), broadcast against the (S, 1)
-    # similarities into an (S, S) matrix, and every member gets the mean over *all* members.
-    # Member 0: (1 - 0)^2 = 1, member 1: (2 - 0)^2 = 4 => expected [1, 4]; actual [2.5, 2.5].
-    # The trainer passes b.rew of shape (S, B), so ddpg.batch_size = 1 with S > 1 members hits it.
+    # Stacked rewards (S, B) with B = 1 have shape (S, 1), the same as the (B, 1) column form of
+    # an unstacked batch; taking one for the other broadcast members into an (S, S) matrix
+    # (a bug found by this test). Member 0: (1 - 0)^2 = 1, member 1: (2 - 0)^2 = 4.
     z, a = torch.zeros(2, 1, 1, dtype=F64), torch.zeros(2, 1, 1, dtype=F64)
     rj, rk = t([[0.0], [0.0]]), t([[1.0], [2.0]])  # (S=2, B=1)
     assert_close(causality(z, a, rj, z.clone(), a.clone(), rk), t([1.0, 4.0]))
@@ -368,8 +365,7 @@ FNS: dict[str, LossFn] = {
 }
 
 
-# stacked caus with B = 1 is the _flat_r bug: test_caus_stacked_batch_of_one_members_do_not_mix
-STACKED_CASES = [(n, b) for n in sorted(FNS) for b in (1, 3) if (n, b) != ("caus", 1)]
+STACKED_CASES = [(n, b) for n in sorted(FNS) for b in (1, 3)]
 
 
 @pytest.mark.parametrize(("name", "b"), STACKED_CASES)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import tiny
+from lab_fixtures import tiny
 
 from roboaux_lab.config import RunConfig
 from roboaux_lab.train.loop import PackError, PackTrainer, train_pack

@@ -9,7 +9,7 @@ import math
 from typing import Any
 
 import pytest
-from conftest import tiny
+from lab_fixtures import tiny
 
 from roboaux_lab.config import RunConfig, config_keys
 from roboaux_lab.train.loop import train_pack

@@ -9,7 +9,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import tiny
+from lab_fixtures import tiny
 
 from roboaux_lab.train.loop import train_pack
 from roboaux_lab.train.sink import MemorySink
