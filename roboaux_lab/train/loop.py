@@ -105,6 +105,9 @@ class PackTrainer:
 
     def run(self, should_stop: Callable[[], bool] | None = None) -> PackResult:
         torch.set_grad_enabled(True)
+        # Adam's second moments and tiny gradients drift into denormal floats, which x86 runs
+        # ~100x slower: without this an epoch got 60% slower by epoch 4. Deterministic still.
+        torch.set_flush_denormal(True)
         lp = self.cfg.loop
         states = ["interrupted"] * len(self.cfgs)
         while self.epoch < lp.epochs and any(m.active for m in self.members):

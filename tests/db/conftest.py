@@ -10,22 +10,15 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
 from sqlalchemy import create_engine, text
 
-from roboaux_lab.config import BUDGETS, RunConfig, apply_overrides
 from roboaux_lab.db import RunStore, init_db
 from roboaux_lab.db.models import Base
 
 PG_ENV = "ROBOAUX_TEST_PG_URL"
 BACKENDS = ["sqlite"] + (["postgresql"] if os.environ.get(PG_ENV) else [])
-
-
-def make_cfg(seed: int = 0, **overrides: Any) -> RunConfig:
-    """A smoke-budget config with dotted overrides (no make_config: its name check imports torch)."""
-    return apply_overrides(RunConfig(budget="smoke"), {**BUDGETS["smoke"], "seed": seed, **overrides})
 
 
 def _wipe_pg(url: str) -> None:

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from conftest import make_cfg
 from sqlalchemy import create_engine
+from store_helpers import make_cfg
 from typer.testing import CliRunner
 
 from roboaux_lab.db import SCHEMA_VERSION, RunStore
@@ -91,3 +91,19 @@ def test_migrate_creates_a_store(tmp_path: Path) -> None:
     res = runner.invoke(db_app, ["migrate", "--db", str(path)])
     assert res.exit_code == 0 and path.is_file()
     assert runner.invoke(db_app, ["info", "--db", str(path)]).exit_code == 0
+
+
+def test_info_on_older_schema_says_how_to_migrate(tmp_path: Path) -> None:
+    from alembic import command
+
+    from roboaux_lab.db.engine import alembic_config, make_engine
+
+    url = f"sqlite:///{tmp_path / 'old.sqlite'}"
+    engine = make_engine(url, create=True)
+    with engine.begin() as conn:
+        command.upgrade(alembic_config(conn), "0001")
+    engine.dispose()
+    res = runner.invoke(db_app, ["info", "--db", url])
+    assert res.exit_code == 0 and "schema   0001" in res.stdout and "roboaux db migrate" in res.stdout
+    assert runner.invoke(db_app, ["migrate", "--db", url]).exit_code == 0
+    assert f"schema   {SCHEMA_VERSION}" in runner.invoke(db_app, ["info", "--db", url]).stdout

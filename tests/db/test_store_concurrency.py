@@ -8,8 +8,7 @@ import sys
 import time
 
 import pandas as pd
-from conftest import make_cfg
-from store_workers import KEYS, slow_writer, study_run
+from store_helpers import KEYS, make_cfg, slow_writer, study_run
 
 from roboaux_lab.db import RunStore, curves, episodes
 

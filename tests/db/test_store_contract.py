@@ -11,7 +11,7 @@ import threading
 from pathlib import Path
 
 import pytest
-from conftest import make_cfg
+from store_helpers import make_cfg
 
 from roboaux_lab.db import AttemptStateError, ClaimedJob, RunStore, StoreError, curves, episodes
 from roboaux_lab.db.provenance import Provenance
@@ -312,9 +312,15 @@ def test_resumed_job_reads_as_one_curve_with_every_epoch_once(store: RunStore) -
         2,
     )
     assert store.last_epoch(second.attempt_id) == 5  # the copied prefix
-    for e in range(4, 9):  # resumed from an epoch-3 checkpoint: 4 and 5 are replayed
+    for e in range(4, 7):  # resumed from an epoch-3 checkpoint: 4 and 5 are replayed
         store.log_epoch(second.attempt_id, e, {"r": 100.0 + e, "loss": -float(e)})
-    store.finish_attempt(second.attempt_id, "succeeded")
+    store.finish_attempt(second.attempt_id, "interrupted")
+
+    third = claim_one(store, "s")  # a second resume: its prefix holds both earlier attempts
+    assert (third.resumed_from_epoch, third.attempt_no) == (6, 3)
+    for e in range(7, 9):
+        store.log_epoch(third.attempt_id, e, {"r": 100.0 + e, "loss": -float(e)})
+    store.finish_attempt(third.attempt_id, "succeeded")
 
     df = curves("s", keys=["r"], db=store.url)
     assert df["epoch"].tolist() == list(range(1, 9))

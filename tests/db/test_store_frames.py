@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import make_cfg
+from store_helpers import make_cfg
 
 from roboaux_lab.db import RunStore, curves, episodes, final_scores, runs
 from roboaux_lab.db.frames import CURVE_COLUMNS
@@ -120,3 +120,9 @@ def test_plain_sqlite_url_string_works_with_read_sql(sqlite_url: str) -> None:
         run_job(store, "s", [1.0, math.inf])
     df = pd.read_sql("select * from curves where key = 'rollout/return_history'", sqlite_url)
     assert df["value"].tolist() == [1.0, math.inf]
+
+
+def test_an_empty_store_gives_empty_frames_with_their_columns(store: RunStore) -> None:
+    for read in (curves, runs, final_scores, episodes):
+        df = read(db=store.url)
+        assert df.empty and {"study", "arm", "job"} <= set(df.columns), read.__name__

@@ -9,8 +9,8 @@ import pytest
 from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
-from conftest import make_cfg
 from sqlalchemy import create_engine
+from store_helpers import make_cfg
 
 from roboaux_lab.db import (
     SCHEMA_VERSION,

@@ -1,13 +1,19 @@
-"""Worker functions for the multi-process tests; top-level so spawned processes can import them."""
+"""Helpers for the store tests: configs, and worker functions that spawned processes can import."""
 
 from __future__ import annotations
 
 import os
+from typing import Any
 
-from roboaux_lab.config import RunConfig
+from roboaux_lab.config import BUDGETS, RunConfig, apply_overrides
 from roboaux_lab.db import RunStore, init_db
 
 KEYS = 10
+
+
+def make_cfg(seed: int = 0, **overrides: Any) -> RunConfig:
+    """A smoke-budget config with dotted overrides (no make_config: its name check imports torch)."""
+    return apply_overrides(RunConfig(budget="smoke"), {**BUDGETS["smoke"], "seed": seed, **overrides})
 
 
 def metrics(epoch: int) -> dict[str, float]:
