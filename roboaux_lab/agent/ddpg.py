@@ -158,31 +158,44 @@ class PackAgent:
 
     def aux_terms(self, owner: Owner, b: TrainBatch) -> dict[str, Tensor]:
         """Raw aux losses {"<owner>/<loss>": (S,)} on ``owner``'s current representation."""
-        p = self.owner_params(owner)
+        return self.aux_terms_of([owner], b)
+
+    def aux_terms_of(self, owners: list[Owner], b: TrainBatch) -> dict[str, Tensor]:
+        """Raw aux losses of several owners in one pass: their representations are stacked on the
+        member axis (actor members, then critic members), so each op runs once for all."""
+        n = len(owners)
+        p = _cat_params([self.owner_params(o) for o in owners], repr_keys(self.critic))
         parts = [b.obs0] + [t for need, t in (("z1", b.obs1), ("zk", b.obsk), ("zk1", b.obsk1))
                             if need in self.needs and t is not None]
-        z = representation(p, torch.cat(parts, 1) if len(parts) > 1 else parts[0])
+        x = torch.cat(parts, 1) if len(parts) > 1 else parts[0]
+        z = representation(p, x.repeat(n, 1, 1) if n > 1 else x)
         if not self.aux_trains_repr:
             z = z.detach()
-        zs = dict(zip(["z0"] + [n for n in ("z1", "zk", "zk1") if n in self.needs],
+        zs = dict(zip(["z0"] + [k for k in ("z1", "zk", "zk1") if k in self.needs],
                       z.split(b.obs0.shape[1], 1), strict=True))
-        out = {}
+        rep = (lambda t: t.repeat(n, *([1] * (t.dim() - 1)))) if n > 1 else (lambda t: t)
+        data = [rep(t) for t in (b.act, b.actk, b.rew, b.rewk)]
+        mask, obs1 = (rep(b.mask) if b.mask is not None else None), rep(b.obs1)
+        out: dict[str, Tensor] = {}
         for name, loss in self.losses.items():
-            x = AuxBatch(zs["z0"], zs.get("z1"), zs.get("zk"), zs.get("zk1"), b.act, b.actk, b.rew, b.rewk,
-                         b.mask, b.obs1, self.heads.get(f"{owner}/{name}"))
-            out[f"{owner}/{name}"] = loss(x, self.cfg.aux.lam)
+            heads = [self.heads.get(f"{o}/{name}") for o in owners]
+            head = _cat_params(heads, list(heads[0])) if heads[0] is not None else None  # type: ignore[arg-type]
+            x_ = AuxBatch(zs["z0"], zs.get("z1"), zs.get("zk"), zs.get("zk1"), *data, mask, obs1, head)
+            for o, v in zip(owners, loss(x_, self.cfg.aux.lam).chunk(n), strict=True):
+                out[f"{o}/{name}"] = v
         return out
 
     def calibrate(self, b: TrainBatch) -> None:
         """Initial-loss constants, measured once before the first update (spec section 3)."""
         with torch.no_grad():
-            values = {k: v for o in self.owners for k, v in self.aux_terms(o, b).items()}
+            values = self.aux_terms_of(self.owners, b)
         self.norm.calibrate(values)
 
     def critic_l2(self) -> Tensor:
         total: Tensor | None = None
         for k, c in self._l2.items():
-            term = self.critic[k].square().sum((1, 2)) * (0.5 * c)
+            w = self.critic[k]
+            term = (w * w).sum((1, 2)) * (0.5 * c)
             total = term if total is None else total + term
         assert total is not None
         return total
@@ -195,7 +208,8 @@ class PackAgent:
             y = b.rew + (1.0 - b.done) * cfg.ddpg.gamma * q1
         z_c = representation(self.critic, b.obs0)
         q = critic_head(self.critic, z_c, b.act)
-        critic_raw = (q - y).square().mean(-1) + self.critic_l2()
+        td = q - y
+        critic_raw = (td * td).mean(-1) + self.critic_l2()
         # the actor's gradient reaches the critic only through the action: reuse z_c
         actor_raw = -critic_head(self.critic, z_c, actor(self.actor, b.obs0)).mean(-1)
         critic_loss, actor_loss = self.norm.main(critic_raw), self.norm.main(actor_raw)
@@ -228,13 +242,9 @@ class PackAgent:
     def _aux_step(self, b: TrainBatch, record: bool, diagnose: bool, g_a: list[Tensor],
                   g_c: list[Tensor]) -> dict[str, Tensor]:
         assert self.aux_opt is not None
-        raw: dict[str, Tensor] = {}
-        combined: dict[Owner, Tensor] = {}
-        for owner in self.owners:
-            terms = self.aux_terms(owner, b)
-            raw.update(terms)
-            combined[owner] = combine_aux(terms, self.norm, self.cfg)
-        total = sum(combined.values(), torch.zeros(()))
+        raw = self.aux_terms_of(self.owners, b)
+        total = sum((combine_aux({k: v for k, v in raw.items() if k.startswith(o + "/")}, self.norm, self.cfg)
+                     for o in self.owners), torch.zeros(()))
         stats: dict[str, Tensor] = {}
         if diagnose:
             stats.update(self._diagnose(raw, g_a, g_c))
@@ -305,6 +315,10 @@ class PackAgent:
         if self.aux_opt is not None:
             self.aux_opt.load_member_states([st["aux_opt"] for st in states])
         self.norm.load_state_dict(_stack_tree([st["norm"] for st in states]))
+
+
+def _cat_params(ps: list[Params], keys: list[str]) -> Params:
+    return {k: ps[0][k] for k in keys} if len(ps) == 1 else {k: torch.cat([p[k] for p in ps]) for k in keys}
 
 
 def _views(sets: list[FlatParams]) -> list[Tensor]:

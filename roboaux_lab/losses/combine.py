@@ -14,7 +14,10 @@ def combine_aux(raw: dict[str, Tensor], norm: Normaliser, cfg: RunConfig) -> Ten
     ratio: aux_ratio * sum_k w_k N(L_k) / n (eq. 15; the code's Σ/(2 n) over two owners);
     sum:   sum_k w_k N(L_k).
     """
-    terms = [cfg.aux.weights.get(key.split("/", 1)[1], 1.0) * norm.aux(v, key) for key, v in raw.items()]
+    terms = []
+    for key, v in raw.items():
+        w = cfg.aux.weights.get(key.split("/", 1)[1], 1.0)
+        terms.append(norm.aux(v, key) if w == 1.0 else w * norm.aux(v, key))
     total = terms[0]
     for t in terms[1:]:
         total = total + t

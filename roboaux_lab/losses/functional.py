@@ -22,7 +22,7 @@ from torch import Tensor
 
 def magnitude(x: Tensor) -> Tensor:
     """m(x) = mean_i x_i^2 over the last (feature) axis: (..., B, D) -> (..., B)."""
-    return x.square().mean(-1)
+    return (x * x).mean(-1)  # x * x: pow's backward costs three kernels, mul's two
 
 
 def similarity(x: Tensor, lam: float = 10.0) -> Tensor:
@@ -60,7 +60,8 @@ def proportionality(
 
     Similar actions cause state changes of similar magnitude.
     """
-    diff = (magnitude(z1_k - z0_k) - magnitude(z1_j - z0_j)).square()
+    d = magnitude(z1_k - z0_k) - magnitude(z1_j - z0_j)
+    diff = d * d
     return _batch_mean(diff * similarity(a_k - a_j, lam), mask)
 
 
@@ -72,7 +73,8 @@ def causality(
 
     States where the same action gave different rewards must be told apart.
     """
-    dr2 = (_flat_r(r_k, a_k) - _flat_r(r_j, a_j)).square()
+    dr = _flat_r(r_k, a_k) - _flat_r(r_j, a_j)
+    dr2 = dr * dr
     return _batch_mean(similarity(z_k - z_j, lam) * similarity(a_k - a_j, lam) * dr2, mask)
 
 
@@ -94,7 +96,8 @@ def prediction(pred: Tensor, target: Tensor) -> Tensor:
     (The thesis says cross-entropy; the code took the squared error of the normalised, clipped
     next observation.) (..., B, D) -> (...).
     """
-    return 0.5 * (target - pred).square().sum((-2, -1))
+    e = target - pred
+    return 0.5 * (e * e).sum((-2, -1))
 
 
 def continuous_normalise(loss: Tensor, eps: float = 1e-5) -> Tensor:
