@@ -97,5 +97,11 @@ def train(
                   out=out, runs_dir=runs_dir, fresh=fresh, console=Console())
 
 
+# Sub-commands live with their parts; imported after clean_errors exists (they use it).
+from roboaux_lab.db.cli import db_app  # noqa: E402
+
+app.add_typer(db_app, name="db")
+
+
 def main() -> None:  # pragma: no cover - python -m roboaux_lab
     app(prog_name="roboaux", args=sys.argv[1:])

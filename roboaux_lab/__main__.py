@@ -1,0 +1,3 @@
+from roboaux_lab.cli import main
+
+main()
