@@ -61,19 +61,29 @@ def load_member(workdir: Path) -> dict[str, Any]:
     return state
 
 
+def _rows(arr: np.ndarray, s: int, lo: int, hi: int, capacity: int) -> list[np.ndarray]:
+    """Logical rows [lo, hi) of member s as at most two views of the ring (no copies)."""
+    a, b = lo % capacity, hi % capacity
+    if hi - lo <= 0:
+        return []
+    if hi - lo > capacity:  # more new rows than the ring holds: only the newest survive
+        return _rows(arr, s, hi - capacity, hi, capacity)
+    return [arr[s, a:b]] if a < b else [arr[s, a:], arr[s, :b]]
+
+
 def _append_replay(folder: Path, replay: PackReplay, s: int, saved: dict[str, int]) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     lo, hi = saved["count"], int(replay.count[s])
-    logical = np.arange(lo, hi) % replay.capacity
     for name in _TRANSITION_FIELDS:
-        _append(folder / f"{name}.bin", getattr(replay, name)[s, logical])
+        _append(folder / f"{name}.bin", _rows(getattr(replay, name), s, lo, hi, replay.capacity))
     flo, fhi = saved["final_count"], int(replay.final_count[s])
-    _append(folder / "final_obs.bin", replay.final_obs[s, np.arange(flo, fhi) % replay.capacity])
+    _append(folder / "final_obs.bin", _rows(replay.final_obs, s, flo, fhi, replay.capacity))
 
 
-def _append(path: Path, rows: np.ndarray) -> None:
+def _append(path: Path, chunks: list[np.ndarray]) -> None:
     with path.open("ab") as fh:
-        fh.write(np.ascontiguousarray(rows).tobytes())
+        for chunk in chunks:
+            chunk.tofile(fh)  # straight from the array's memory: no second copy
         fh.flush()
         os.fsync(fh.fileno())
 
@@ -89,16 +99,17 @@ def load_replay(workdir: Path, replay: PackReplay, s: int, saved: dict[str, int]
 
 
 def _load_rows(path: Path, target: np.ndarray, s: int, n: int, capacity: int) -> None:
-    row = target[s, 0]
-    row_bytes = row.nbytes
+    row_bytes = target[s, 0].nbytes
     size = path.stat().st_size if path.exists() else 0
     if size < n * row_bytes:
-        raise CheckpointError(f"replay file {path} holds {size // max(row_bytes, 1)} rows, checkpoint needs {n}")
+        raise CheckpointError(f"replay file {path} holds {size // max(row_bytes, 1)} rows, "
+                              f"the checkpoint needs {n}")
     if size > n * row_bytes:
         with path.open("r+b") as fh:  # rows of an epoch that crashed before its checkpoint
             fh.truncate(n * row_bytes)
-    keep = min(n, capacity)
-    first = n - keep
-    data = np.fromfile(path, dtype=target.dtype, count=keep * max(row.size, 1), offset=first * row_bytes)
-    data = data.reshape((keep, *target.shape[2:]))
-    target[s, np.arange(first, n) % capacity] = data
+    first = max(n - capacity, 0)
+    with path.open("rb") as fh:
+        fh.seek(first * row_bytes)
+        for view in _rows(target, s, first, n, capacity):  # read into the ring, no temporary
+            if fh.readinto(memoryview(view).cast("B")) != view.nbytes:
+                raise CheckpointError(f"replay file {path} ended early")

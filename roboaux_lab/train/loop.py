@@ -159,7 +159,9 @@ class PackTrainer:
         if self.workdirs is not None:
             for s, m in enumerate(self.members):
                 if m.active:
-                    path = ckpt.save_member(self.workdirs[s], self._member_state(s), self.replay, s)
+                    state = self._member_state(s)
+                    path = ckpt.save_member(self.workdirs[s], state, self.replay, s)
+                    self.replay_saved[s] = state["replay_saved"]  # the next epoch appends after these
                     self.sink.checkpointed(s, epoch, path)
 
     # --- acting -------------------------------------------------------------------------------

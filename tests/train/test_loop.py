@@ -63,16 +63,17 @@ def test_pack_members_must_differ_only_in_seed() -> None:
         PackTrainer([tiny(seed=0), tiny(seed=1, ddpg__tau=0.01)], MemorySink())
 
 
-def _resume_matches(cfg: RunConfig, tmp_path: Path) -> None:
+def _resume_matches(cfg: RunConfig, tmp_path: Path, stop_after: int = 1) -> None:
     full = MemorySink()
     train_pack([cfg], full)
     part = MemorySink()
-    PackTrainer([cfg], part, [tmp_path]).run(should_stop=lambda: True)  # stops after epoch 1
-    assert [ep for _, ep, _ in part.epochs] == [1]
-    assert part.checkpoints and part.checkpoints[-1][1] == 1
+    first = PackTrainer([cfg], part, [tmp_path])
+    first.run(should_stop=lambda: first.epoch == stop_after)
+    assert [ep for _, ep, _ in part.epochs] == list(range(1, stop_after + 1))
+    assert part.checkpoints and part.checkpoints[-1][1] == stop_after
     rest = MemorySink()
     trainer = PackTrainer([cfg], rest, [tmp_path])
-    assert trainer.epoch == 1
+    assert trainer.epoch == stop_after
     trainer.run()
     assert_same(curves(part, 0) + curves(rest, 0), curves(full, 0))
 
@@ -135,3 +136,28 @@ def test_epoch_metrics_hold_the_documented_keys() -> None:
     assert -1.0 <= metrics["grads/aux/critic/caus_cos"] <= 1.0
     assert sink.episodes[-1][:3] == (0, epoch, "eval")
     assert sink.episodes[-1][4] == [200]
+
+
+def test_each_checkpoint_appends_only_its_epochs_rows(tmp_path: Path) -> None:
+    cfg = tiny(loop__epochs=3)
+    sizes = []
+
+    class Watch(MemorySink):
+        def checkpointed(self, member: int, epoch: int, path: Path) -> None:
+            super().checkpointed(member, epoch, path)
+            sizes.append((tmp_path / "replay" / "obs.bin").stat().st_size // (4 * 3))
+
+    trainer = PackTrainer([cfg], Watch(), [tmp_path])
+    trainer.run(should_stop=lambda: trainer.epoch == 2)
+    assert sizes == [400, 800]  # rows on disk = rows stored, not 400 + 800
+    rest = MemorySink()
+    PackTrainer([cfg], rest, [tmp_path]).run()
+    full = MemorySink()
+    train_pack([cfg], full)
+    assert_same(curves(rest, 0), curves(full, 0)[2:])
+    assert (tmp_path / "replay" / "obs.bin").stat().st_size // 12 == 1200
+
+
+def test_resume_after_the_ring_wrapped(tmp_path: Path) -> None:
+    cfg = tiny(loop__epochs=3, ddpg__replay_size=500)  # 400 rows per epoch: wraps in epoch 2
+    _resume_matches(cfg, tmp_path, stop_after=2)
