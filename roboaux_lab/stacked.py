@@ -29,22 +29,26 @@ def uniform(fan_in: int, fan_out: int, lim: float, gens: list[torch.Generator]) 
 
 def dense_block(p: Params, name: str, fan_in: int, width: int, gens: list[torch.Generator],
                 layer_norm: bool) -> None:
-    """Adds the parameters of Dense(width) -> LayerNorm -> ReLU under ``name``."""
+    """Adds the parameters of Dense(width) -> LayerNorm -> ReLU under ``name``.
+
+    Vectors are stored (S, 1, width), ready to broadcast over the batch: no unsqueeze (and no
+    autograd node for one) at every use.
+    """
     s = len(gens)
     p[f"{name}.w"] = glorot(fan_in, width, gens)
-    p[f"{name}.b"] = torch.zeros(s, width)
+    p[f"{name}.b"] = torch.zeros(s, 1, width)
     if layer_norm:
-        p[f"{name}.ln_g"] = torch.ones(s, width)
-        p[f"{name}.ln_b"] = torch.zeros(s, width)
+        p[f"{name}.ln_g"] = torch.ones(s, 1, width)
+        p[f"{name}.ln_b"] = torch.zeros(s, 1, width)
 
 
 def linear(x: Tensor, w: Tensor, b: Tensor) -> Tensor:
-    """x (S, B, in) @ w (S, in, out) + b (S, out)."""
+    """x (S, B, in) @ w (S, in, out) + b (S, 1, out)."""
     if w.shape[-1] == 1:
         # A matrix-vector product takes a gemv path for S = 1 and gemm for S > 1, which round
         # differently; a product and a sum give each member the same bits in any pack.
-        return (x * w.transpose(1, 2)).sum(-1, keepdim=True) + b.unsqueeze(1)
-    return torch.baddbmm(b.unsqueeze(1), x, w)
+        return (x * w.transpose(1, 2)).sum(-1, keepdim=True) + b
+    return torch.baddbmm(b, x, w)
 
 
 def block(p: Params, name: str, x: Tensor) -> Tensor:
@@ -52,8 +56,7 @@ def block(p: Params, name: str, x: Tensor) -> Tensor:
     h = linear(x, p[f"{name}.w"], p[f"{name}.b"])
     g = p.get(f"{name}.ln_g")
     if g is not None:
-        h = torch.addcmul(p[f"{name}.ln_b"].unsqueeze(1), F.layer_norm(h, h.shape[-1:], eps=LN_EPS),
-                          g.unsqueeze(1))
+        h = torch.addcmul(p[f"{name}.ln_b"], F.layer_norm(h, h.shape[-1:], eps=LN_EPS), g)
     return torch.relu(h)
 
 

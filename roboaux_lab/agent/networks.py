@@ -29,7 +29,7 @@ def init_actor(obs_dim: int, act_dim: int, net: NetConfig, gens: list[torch.Gene
     p: Params = {}
     _representation(p, obs_dim, net, gens)
     p["pi.w"] = uniform(net.width, act_dim, OUT_INIT, gens)
-    p["pi.b"] = torch.zeros(len(gens), act_dim)
+    p["pi.b"] = torch.zeros(len(gens), 1, act_dim)
     return p
 
 
@@ -38,7 +38,7 @@ def init_critic(obs_dim: int, act_dim: int, net: NetConfig, gens: list[torch.Gen
     _representation(p, obs_dim, net, gens)
     dense_block(p, "q.h", net.width + act_dim, net.width, gens, net.layer_norm)
     p["q.out.w"] = uniform(net.width, 1, OUT_INIT, gens)
-    p["q.out.b"] = torch.zeros(len(gens), 1)
+    p["q.out.b"] = torch.zeros(len(gens), 1, 1)
     return p
 
 

@@ -24,7 +24,7 @@ class Predict:
         p: Params = {}
         dense_block(p, "pred.h", shape.z_dim + shape.act_dim, shape.width, gens, shape.layer_norm)
         p["pred.out.w"] = glorot(shape.width, shape.obs_dim, gens)  # linear, default Glorot
-        p["pred.out.b"] = torch.zeros(len(gens), shape.obs_dim)
+        p["pred.out.b"] = torch.zeros(len(gens), 1, shape.obs_dim)
         return p
 
     def __call__(self, x: AuxBatch, lam: float) -> Tensor:

@@ -141,8 +141,15 @@ def study_hint(study: str, env: str | None = None) -> str:
     return f"roboaux study run {study}" + (f" --env {env}" if env else "")
 
 
-class EmptyStoreError(ReportError):
-    """Nothing at all can be drawn: no runs in the store, or none in the study."""
+class NothingToDraw(ReportError):
+    """Nothing at all can be drawn: no store, no runs in it, none in the study, or none finished.
+
+    ``missing`` holds one line per expected cell that has no data (for the console).
+    """
+
+    def __init__(self, message: str, missing: Sequence[str] = ()) -> None:
+        super().__init__(message)
+        self.missing = list(missing)
 
 
 def load_study(study: str, db: str | None) -> StudyData:
@@ -153,16 +160,19 @@ def load_study(study: str, db: str | None) -> StudyData:
             store and the command to run).
         StoreNotFoundError: If the database file does not exist.
     """
-    from roboaux_lab.db import runs
+    from roboaux_lab.db import StoreNotFoundError, runs
 
     where = store_name(db)
-    df = runs(study=study, db=db)
+    try:
+        df = runs(study=study, db=db)
+    except StoreNotFoundError:
+        raise NothingToDraw(f"there is no store at {where}; run {study_hint(study)}") from None
     if df.empty:
         every = runs(db=db)
         if every.empty:
-            raise EmptyStoreError(f"the store at {where} holds no runs; run {study_hint(study)}")
+            raise NothingToDraw(f"the store at {where} holds no runs; run {study_hint(study)}")
         have = sorted({s for s in every["study"].dropna().unique() if s})
-        raise EmptyStoreError(
+        raise NothingToDraw(
             f"the store at {where} holds no runs of study {study!r} (it has: {', '.join(have) or 'none'}); "
             f"run {study_hint(study)}"
         )

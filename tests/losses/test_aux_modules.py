@@ -93,7 +93,7 @@ def predict_case() -> AuxBatch:
     # every weight zero => hidden = relu(LN(0) * 0 + 0) = 0, prediction = out.b = [1, -1]
     # target rows [1, -1], [3, 1]: diffs [0, 0], [2, 2] => 1/2 (0 + 0 + 4 + 4) = 4
     head = predict_head()
-    head["pred.out.b"] = t([[1.0, -1.0]])
+    head["pred.out.b"] = t([[[1.0, -1.0]]])
     z0 = t([[[0.7], [-0.2]]])  # (S=1, B=2, z_dim=1); irrelevant with zero weights
     return _batch(z0, obs1=t([[[1.0, -1.0], [3.0, 1.0]]]), head=head)
 
@@ -203,8 +203,9 @@ def test_predict_head_shapes() -> None:
     head = AUX_LOSSES.get("predict")().init_head(shape, gens)
     assert head is not None
     assert {k: tuple(v.shape) for k, v in head.items()} == {
-        "pred.h.w": (2, 5, 4), "pred.h.b": (2, 4), "pred.h.ln_g": (2, 4), "pred.h.ln_b": (2, 4),
-        "pred.out.w": (2, 4, 5), "pred.out.b": (2, 5),
+        # vectors are (S, 1, n): they broadcast over the batch without an unsqueeze
+        "pred.h.w": (2, 5, 4), "pred.h.b": (2, 1, 4), "pred.h.ln_g": (2, 1, 4), "pred.h.ln_b": (2, 1, 4),
+        "pred.out.w": (2, 4, 5), "pred.out.b": (2, 1, 5),
     }
     # one draw per member from its own generator
     assert not torch.equal(head["pred.h.w"][0], head["pred.h.w"][1])
@@ -241,7 +242,7 @@ def test_predict_uses_its_head_and_target() -> None:
     x = predict_case()
     loss = AUX_LOSSES.get("predict")()
     head = dict(x.head)  # type: ignore[arg-type]
-    head["pred.out.b"] = t([[0.0, 0.0]])  # prediction 0 => 1/2 sum target^2 = 1/2 (1+1+9+1) = 6
+    head["pred.out.b"] = t([[[0.0, 0.0]]])  # prediction 0 => 1/2 sum target^2 = 1/2 (1+1+9+1) = 6
     assert_close(loss(x._replace(head=head), LAM), t([6.0]))
     # target equal to the prediction [1, -1] everywhere => 0
     assert_close(loss(x._replace(obs1=x.obs1 * 0 + t([1.0, -1.0])), LAM), t([0.0]))

@@ -1,0 +1,178 @@
+"""Make one figure or table: read its study, build its frames, draw, and write the files.
+
+This is the layer the CLI calls (``roboaux report figure5``); it is importable and torch-free.
+Files get deterministic names in ``out`` (``reports/figure5.png``, ``.pdf``, ``.svg``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from matplotlib.figure import Figure
+
+from roboaux_lab.reports import frames as fr
+from roboaux_lab.reports.errors import ReportError
+from roboaux_lab.reports.stats import BANDS
+
+FIGURES = tuple(f"figure{i}" for i in range(1, 9))
+FORMATS = ("png", "pdf", "svg")
+DPI = 150
+CAPTIONS = {
+    "figure1": "The state-prediction network drawn as an autoencoder: the representation g encodes s_t into "
+               "z_t; the prediction head decodes [z_t, a_t] into the next state (layer sizes as built).",
+    "figure2": "DDPG with robotic auxiliary losses: actor and critic each own a representation g whose output "
+               "z feeds the auxiliary losses (layer sizes as built).",
+    "figure3": "The four MuJoCo environments (gymnasium v5), rendered offscreen after reset(seed=0).",
+    "figure4": "Humanoid: the causality loss applied to the actor, the critic, or both, and no aux loss.",
+    "figure5": "Individual auxiliary losses per environment: no aux, tc, prop, caus, repeat, predict; "
+               "mean over seeds (line) and band.",
+    "figure6": "Joint robotic auxiliary losses per environment: no aux and all four priors together.",
+    "figure7": "Humanoid with all four priors, two seeds: the reward (top) and each aux loss value during training.",
+    "figure8": "Per normaliser: mean |g| of the actor, critic and aux gradients, and the reward, "
+               "with and without the causality loss.",
+}  # fmt: skip
+
+
+@dataclass
+class Result:
+    """What one report step produced."""
+
+    name: str
+    paths: list[Path] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+    study: str | None = None
+    caption: str = ""
+    detail: str = ""
+    """One line on what is drawn (key, band, seeds)."""
+    runs: list[int] = field(default_factory=list)
+    """Attempt ids of the runs drawn (for provenance)."""
+
+
+def check_formats(formats: Sequence[str] | None) -> list[str]:
+    chosen = [f.lower().lstrip(".") for f in (formats or ["png"])]
+    bad = [f for f in chosen if f not in FORMATS]
+    if bad:
+        raise ReportError(f"unknown format {bad[0]!r}; valid: {', '.join(FORMATS)}")
+    return list(dict.fromkeys(chosen))
+
+
+def check_band(band: str) -> str:
+    if band not in BANDS:
+        raise ReportError(f"unknown band {band!r}; valid: {', '.join(BANDS)}")
+    return band
+
+
+def save(fig: Figure, out: Path, name: str, formats: Sequence[str]) -> list[Path]:
+    """Write ``out/name.<fmt>`` for each format; no timestamps in the files (reproducible bytes)."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    meta = {"png": {"Software": None}, "pdf": {"CreationDate": None, "Producer": None}, "svg": {"Date": None}}
+    for fmt in check_formats(formats):
+        path = out / f"{name}.{fmt}"
+        fig.savefig(path, format=fmt, dpi=DPI, bbox_inches="tight", metadata=meta[fmt])
+        paths.append(path)
+    return paths
+
+
+# --- figures 1-3: no runs needed -------------------------------------------------------------------
+
+
+def architecture_sizes(study: str | None, db: str | None, env: str | None) -> tuple[object, str]:
+    """Layer sizes from the study's first run's stored config (or the defaults), for ``env``."""
+    from roboaux_lab.config import NetConfig
+    from roboaux_lab.reports.architecture import DEFAULT_ENV, net_sizes
+
+    net, env_id, source = NetConfig(), env or DEFAULT_ENV, "default config"
+    if study is not None:
+        data = fr.load_study(study, db)
+        row = data.runs.iloc[0]
+        net = NetConfig(width=int(row.get("net.width", net.width)), depth=int(row.get("net.depth", net.depth)),
+                        layer_norm=bool(row.get("net.layer_norm", net.layer_norm)))  # fmt: skip
+        env_id = env or str(row["env"])
+        source = f"config of study {study!r} (job {str(row['job'])[:12]})"
+    return net_sizes(env_id, net.width, net.depth, net.layer_norm), source
+
+
+def architecture(name: str, *, study: str | None = None, db: str | None = None, env: str | None = None,
+                 formats: Sequence[str] = ("png",), out: Path = Path("reports")) -> Result:  # fmt: skip
+    """Figure 1 (predictor) or 2 (DDPG + aux losses)."""
+    from roboaux_lab.reports import architecture as arch
+
+    sizes, source = architecture_sizes(study, db, env)
+    draw = arch.figure1 if name == "figure1" else arch.figure2
+    paths = save(draw(sizes), out, name, formats)  # type: ignore[arg-type]
+    return Result(name, paths, [], study, CAPTIONS[name], f"sizes from the {source}")
+
+
+def renders(*, envs: Sequence[str] | None = None, formats: Sequence[str] = ("png",),
+            out: Path = Path("reports")) -> Result:  # fmt: skip
+    """Figure 3: offscreen renders of the envs (default: the thesis' four, v5)."""
+    from roboaux_lab.reports.render import figure3, render_envs
+
+    ids = list(envs or fr.THESIS_ENVS)
+    paths = save(figure3(render_envs(ids)), out, "figure3", formats)
+    return Result("figure3", paths, [], None, CAPTIONS["figure3"], "MuJoCo offscreen (EGL), 480x360")
+
+
+# --- figures 4-8: from the store ---------------------------------------------------------------------
+
+CURVE_FRAMES: dict[str, Callable[[fr.StudyData, str, str], fr.CurveSet]] = {
+    "figure4": fr.figure4_frames,
+    "figure5": fr.figure5_frames,
+    "figure6": fr.figure6_frames,
+    "figure8": fr.figure8_frames,
+}
+
+
+def _attempts(data: fr.StudyData) -> list[int]:
+    plotted = data.plotted()
+    return sorted(int(a) for a in plotted["attempt"].dropna().unique())
+
+
+def curve_figure(name: str, *, study: str | None = None, db: str | None = None, key: str = fr.DEFAULT_KEY,
+                 band: str = "t68", formats: Sequence[str] = ("png",), out: Path = Path("reports"),
+                 seeds: Sequence[int] | None = None) -> Result:  # fmt: skip
+    """Figures 4-8 from the store.
+
+    Raises:
+        NothingToDraw: Nothing at all can be drawn (no store, no runs, or none finished); its
+            ``missing`` attribute lists the cells.
+        ReportError: Bad input (unknown figure, band or key).
+    """
+    from roboaux_lab.reports import figures
+
+    check_band(band)
+    check_formats(formats)
+    study = study or fr.DEFAULT_STUDIES[name]
+    data = fr.load_study(study, db)
+    fr.check_key(data, key)
+    if name == "figure7":
+        sc = fr.figure7_frames(data, key, seeds)
+        missing, empty, fig_fn = sc.missing, sc.curves.empty, lambda: figures.figure7(sc)
+        detail = f"study {study!r}, {sc.env}, seeds {', '.join(map(str, sc.seeds)) or 'none'}; y = {key}"
+    else:
+        if name not in CURVE_FRAMES:
+            raise ReportError(f"unknown figure {name!r}; valid: {', '.join(FIGURES)}")
+        cs = CURVE_FRAMES[name](data, key, band)
+        missing, empty = cs.missing, cs.summary.empty
+        fig_fn = (lambda: figures.figure8(cs)) if name == "figure8" else (lambda: figures.curves_figure(cs))
+        detail = f"study {study!r}; y = {key}; {figures._seed_note(cs) or 'no seeds'}"
+    if empty:
+        raise fr.NothingToDraw(f"{name}: no finished runs to draw in study {study!r} at {data.where}; "
+                               f"run {fr.study_hint(study)}", missing)  # fmt: skip
+    paths = save(fig_fn(), out, name, formats)
+    return Result(name, paths, missing, study, CAPTIONS[name], detail, _attempts(data))
+
+
+def figure(name: str, **kw: object) -> Result:
+    """Any figure by name (``figure1`` ... ``figure8``); keyword arguments as the functions above."""
+    if name not in FIGURES:
+        raise ReportError(f"unknown figure {name!r}; valid: {', '.join(FIGURES)}")
+    if name in ("figure1", "figure2"):
+        return architecture(name, **{k: v for k, v in kw.items() if k in ("study", "db", "env", "formats", "out")})  # type: ignore[arg-type]
+    if name == "figure3":
+        return renders(**{k: v for k, v in kw.items() if k in ("envs", "formats", "out")})  # type: ignore[arg-type]
+    return curve_figure(name, **{k: v for k, v in kw.items()
+                                 if k in ("study", "db", "key", "band", "formats", "out", "seeds")})  # type: ignore[arg-type]
