@@ -37,8 +37,7 @@ def has_checkpoint(workdir: Path) -> bool:
 
 def save_member(workdir: Path, state: dict[str, Any], replay: PackReplay, s: int) -> Path:
     workdir.mkdir(parents=True, exist_ok=True)
-    _append_replay(workdir / "replay", replay, s, state["replay_saved"])
-    state["replay_saved"] = {"count": int(replay.count[s]), "final_count": int(replay.final_count[s])}
+    state["replay_saved"] = _append_replay(workdir / "replay", replay, s, state["replay_saved"])
     path = checkpoint_path(workdir)
     tmp = path.with_suffix(".tmp")
     with tmp.open("wb") as fh:
@@ -71,13 +70,26 @@ def _rows(arr: np.ndarray, s: int, lo: int, hi: int, capacity: int) -> list[np.n
     return [arr[s, a:b]] if a < b else [arr[s, a:], arr[s, :b]]
 
 
-def _append_replay(folder: Path, replay: PackReplay, s: int, saved: dict[str, int]) -> None:
+def _append_replay(folder: Path, replay: PackReplay, s: int, saved: dict[str, int]) -> dict[str, int]:
+    """Append the rows stored since ``saved``; returns the new ``replay_saved`` record.
+
+    A file holds the newest ``rows`` logical rows, ending at ``count``. Normally that is every row
+    since the start; only if more rows arrived than the ring holds (an epoch longer than the
+    replay) is the file rewritten with the ring's contents.
+    """
     folder.mkdir(parents=True, exist_ok=True)
-    lo, hi = saved["count"], int(replay.count[s])
-    for name in _TRANSITION_FIELDS:
-        _append(folder / f"{name}.bin", _rows(getattr(replay, name), s, lo, hi, replay.capacity))
-    flo, fhi = saved["final_count"], int(replay.final_count[s])
-    _append(folder / "final_obs.bin", _rows(replay.final_obs, s, flo, fhi, replay.capacity))
+    out = {}
+    for kind, names, count_attr in (("", _TRANSITION_FIELDS, "count"), ("final_", ("final_obs",), "final_count")):
+        lo, hi = saved[count_attr], int(getattr(replay, count_attr)[s])
+        rows = saved.get(f"{kind}rows", lo)
+        if hi - lo > replay.capacity:
+            for name in names:
+                (folder / f"{name}.bin").unlink(missing_ok=True)
+            lo, rows = hi - replay.capacity, 0
+        for name in names:
+            _append(folder / f"{name}.bin", _rows(getattr(replay, name), s, lo, hi, replay.capacity))
+        out[count_attr], out[f"{kind}rows"] = hi, rows + hi - lo
+    return out
 
 
 def _append(path: Path, chunks: list[np.ndarray]) -> None:
@@ -91,25 +103,27 @@ def _append(path: Path, chunks: list[np.ndarray]) -> None:
 def load_replay(workdir: Path, replay: PackReplay, s: int, saved: dict[str, int]) -> None:
     """Refill member s's ring from its files, trusting only the rows the checkpoint counted."""
     folder = workdir / "replay"
-    count, final_count = saved["count"], saved["final_count"]
     for name in _TRANSITION_FIELDS:
-        _load_rows(folder / f"{name}.bin", getattr(replay, name), s, count, replay.capacity)
-    _load_rows(folder / "final_obs.bin", replay.final_obs, s, final_count, replay.capacity)
-    replay.count[s], replay.final_count[s] = count, final_count
+        _load_rows(folder / f"{name}.bin", getattr(replay, name), s, saved["count"],
+                   saved.get("rows", saved["count"]), replay.capacity)
+    _load_rows(folder / "final_obs.bin", replay.final_obs, s, saved["final_count"],
+               saved.get("final_rows", saved["final_count"]), replay.capacity)
+    replay.count[s], replay.final_count[s] = saved["count"], saved["final_count"]
 
 
-def _load_rows(path: Path, target: np.ndarray, s: int, n: int, capacity: int) -> None:
+def _load_rows(path: Path, target: np.ndarray, s: int, count: int, rows: int, capacity: int) -> None:
+    """The file holds logical rows [count - rows, count); the ring gets the newest of them."""
     row_bytes = target[s, 0].nbytes
     size = path.stat().st_size if path.exists() else 0
-    if size < n * row_bytes:
+    if size < rows * row_bytes:
         raise CheckpointError(f"replay file {path} holds {size // max(row_bytes, 1)} rows, "
-                              f"the checkpoint needs {n}")
-    if size > n * row_bytes:
+                              f"the checkpoint needs {rows}")
+    if size > rows * row_bytes:
         with path.open("r+b") as fh:  # rows of an epoch that crashed before its checkpoint
-            fh.truncate(n * row_bytes)
-    first = max(n - capacity, 0)
+            fh.truncate(rows * row_bytes)
+    keep = min(rows, capacity)
     with path.open("rb") as fh:
-        fh.seek(first * row_bytes)
-        for view in _rows(target, s, first, n, capacity):  # read into the ring, no temporary
+        fh.seek((rows - keep) * row_bytes)
+        for view in _rows(target, s, count - keep, count, capacity):  # straight into the ring
             if fh.readinto(memoryview(view).cast("B")) != view.nbytes:
                 raise CheckpointError(f"replay file {path} ended early")

@@ -89,7 +89,7 @@ class PackTrainer:
         self.cycles_done = 0
         self.train_steps = 0
         self.calibrated = False
-        self.replay_saved = [{"count": 0, "final_count": 0} for _ in cfgs]
+        self.replay_saved = [{"count": 0, "final_count": 0, "rows": 0, "final_rows": 0} for _ in cfgs]
         self.members = [MemberRuntime(obs=np.zeros(self.obs_dim, np.float32)) for _ in cfgs]
         if workdirs is not None and all(ckpt.has_checkpoint(w) for w in workdirs):
             self._resume(workdirs)
