@@ -10,6 +10,7 @@ from typing import Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from roboaux_lab.config import ConfigError, config_keys
 
@@ -30,12 +31,14 @@ def clean_errors(fn: F) -> F:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        from roboaux_lab.errors import KNOWN_ERRORS
+        from roboaux_lab.errors import known_errors
 
         try:
             return fn(*args, **kwargs)
-        except KNOWN_ERRORS as e:
-            err.print(f"[bold red]error:[/] {e}", highlight=False, markup=True, soft_wrap=True)
+        except Exception as e:
+            if not isinstance(e, known_errors()):
+                raise
+            err.print(f"[bold red]error:[/] {escape(str(e))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
         except KeyboardInterrupt:
             err.print("[yellow]interrupted[/]: the last checkpoint is kept; run the same command to resume")
@@ -99,8 +102,10 @@ def train(
 
 # Sub-commands live with their parts; imported after clean_errors exists (they use it).
 from roboaux_lab.db.cli import db_app  # noqa: E402
+from roboaux_lab.reports.cli import report_app  # noqa: E402
 
 app.add_typer(db_app, name="db")
+app.add_typer(report_app, name="report")
 
 
 def main() -> None:  # pragma: no cover - python -m roboaux_lab

@@ -1,22 +1,33 @@
-"""The lab's bad-input errors: the CLI reports each as one line, never a traceback."""
+"""The lab's bad-input errors: the CLI reports each as one line, never a traceback.
+
+The list names classes by module, and :func:`known_errors` looks only at modules already
+imported: an error can only come from a loaded module, and ``roboaux report`` must not pull in
+torch just to learn what the trainer's errors are.
+"""
 
 from __future__ import annotations
 
-from roboaux_lab.agent.envs import EnvError
-from roboaux_lab.config import ConfigError
-from roboaux_lab.registry import UnknownNameError
-from roboaux_lab.train.checkpoint import CheckpointError
-from roboaux_lab.train.loop import PackError
+import sys
 
-
-def _store_errors() -> tuple[type[Exception], ...]:
-    try:
-        from roboaux_lab.db import errors as db_errors
-    except ImportError:  # the store is optional for the trainer
-        return ()
-    return tuple(getattr(db_errors, n) for n in getattr(db_errors, "__all__", ()))
-
-
-KNOWN_ERRORS: tuple[type[Exception], ...] = (
-    ConfigError, EnvError, UnknownNameError, CheckpointError, PackError, *_store_errors(),
+_ERRORS: tuple[tuple[str, str], ...] = (
+    ("roboaux_lab.config", "ConfigError"),
+    ("roboaux_lab.registry", "UnknownNameError"),
+    ("roboaux_lab.agent.envs", "EnvError"),
+    ("roboaux_lab.train.checkpoint", "CheckpointError"),
+    ("roboaux_lab.train.loop", "PackError"),
+    ("roboaux_lab.studies.errors", "StudyError"),
+    ("roboaux_lab.runner.errors", "RunnerError"),
+    ("roboaux_lab.db.errors", "StoreNotFoundError"),
+    ("roboaux_lab.db.errors", "SchemaError"),
+    ("roboaux_lab.reports.errors", "ReportError"),
 )
+
+
+def known_errors() -> tuple[type[Exception], ...]:
+    found = []
+    for module, name in _ERRORS:
+        mod = sys.modules.get(module)
+        cls = getattr(mod, name, None) if mod is not None else None
+        if isinstance(cls, type) and issubclass(cls, Exception):
+            found.append(cls)
+    return tuple(found)

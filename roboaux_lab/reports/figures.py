@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from roboaux_lab.reports.frames import DEFAULT_KEY, GRAD_KEYS, CurveSet, SeedCurves
 from roboaux_lab.reports.palette import SEED_COLOURS, arm_palette
@@ -32,7 +33,11 @@ KEY_LABELS = {
     "grads/critic": "critic gradient (mean |g|)",
     "grads/aux": "aux gradient (mean |g|)",
 }
-BAND_NOTES = {"t68": "68% t-interval of the mean", "std": "± 1 sample std", "ci95": "95% t-interval of the mean"}
+BAND_NOTES = {
+    "t68": "68% t-interval of the mean",
+    "std": "± 1 sample std",
+    "ci95": "95% t-interval of the mean",
+}
 
 
 @contextmanager
@@ -41,8 +46,10 @@ def style() -> Iterator[None]:
     import seaborn as sns
 
     rc: dict[str, Any] = {**sns.axes_style("whitegrid"), **sns.plotting_context("notebook", font_scale=0.95)}
-    rc.update({"savefig.dpi": 150, "savefig.bbox": "tight", "legend.frameon": False, "axes.titleweight": "bold"})
-    with mpl.rc_context(rc):
+    rc.update(
+        {"savefig.dpi": 150, "savefig.bbox": "tight", "legend.frameon": False, "axes.titleweight": "bold"}
+    )
+    with mpl.rc_context(rc):  # type: ignore[arg-type]
         yield
 
 
@@ -82,6 +89,7 @@ def plot_curves(
         fill_between PolyCollection per label with a band (edges lower and upper).
     """
     ax = new_axes(ax)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # epochs
     labels = list(order) if order is not None else list(dict.fromkeys(summary["label"]))
     for label in labels:
         rows = summary[summary["label"] == label].sort_values("epoch")
@@ -93,15 +101,34 @@ def plot_curves(
         lo, hi = rows["lower"].to_numpy(dtype=float), rows["upper"].to_numpy(dtype=float)
         ok = np.isfinite(lo) & np.isfinite(hi)
         if ok.any():
-            ax.fill_between(x, lo, hi, where=ok, color=colour, alpha=BAND_ALPHA, lw=0, label=f"_{label} band",
-                            interpolate=False, zorder=2)  # fmt: skip
+            ax.fill_between(
+                x,
+                lo,
+                hi,
+                where=ok,
+                color=colour,
+                alpha=BAND_ALPHA,
+                lw=0,
+                label=f"_{label} band",
+                interpolate=False,
+                zorder=2,
+            )
     return ax
 
 
 def plot_missing(ax: Axes, text: str) -> Axes:
     """Say in the panel itself that it has no data, and which command would produce it."""
-    ax.text(0.5, 0.5, textwrap.fill(text, 34), transform=ax.transAxes, ha="center", va="center",
-            color=MISSING_COLOUR, fontsize="small", style="italic")  # fmt: skip
+    ax.text(
+        0.5,
+        0.5,
+        textwrap.fill(text, 34),
+        transform=ax.transAxes,
+        ha="center",
+        va="center",
+        color=MISSING_COLOUR,
+        fontsize="small",
+        style="italic",
+    )
     ax.set_xticks([])
     ax.set_yticks([])
     return ax
@@ -112,11 +139,18 @@ def plot_seed_curves(
 ) -> Axes:
     """One line per seed of one key (figure 7): columns seed, epoch, key, value."""
     ax = new_axes(ax)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     rows = df[df["key"] == key]
     for i, seed in enumerate(seeds):
         r = rows[rows["seed"] == seed].sort_values("epoch")
         if len(r):
-            ax.plot(r["epoch"], r["value"], color=SEED_COLOURS[i % len(SEED_COLOURS)], lw=1.3, label=f"seed {seed}")
+            ax.plot(
+                r["epoch"],
+                r["value"],
+                color=SEED_COLOURS[i % len(SEED_COLOURS)],
+                lw=1.3,
+                label=f"seed {seed}",
+            )
     values = rows["value"].to_numpy(dtype=float)
     values = values[np.isfinite(values)]
     if logy is None:
@@ -145,13 +179,14 @@ def _footer(fig: Figure, lines: Sequence[str]) -> None:
         fig.supxlabel(text, fontsize="x-small", color=MISSING_COLOUR, ha="left", x=0.01)
 
 
-def _seed_note(cs: CurveSet) -> str:
+def seed_note(cs: CurveSet) -> str:
     ns = sorted(set(cs.seeds.values()))
     if not ns:
         return ""
+    if ns[-1] == 1:
+        return "one seed per curve: no band"
     seeds = f"{ns[0]}" if len(ns) == 1 else f"{ns[0]}–{ns[-1]}"
-    band = BAND_NOTES.get(cs.band, cs.band) if ns[-1] > 1 else "no band (one seed)"
-    return f"mean over {seeds} seed{'s' if ns[-1] > 1 else ''}; band: {band}"
+    return f"mean over {seeds} seeds; band: {BAND_NOTES.get(cs.band, cs.band)}"
 
 
 def _legend(fig: Figure, labels: Sequence[str], palette: Mapping[str, str], title: str | None = None) -> None:
@@ -159,8 +194,14 @@ def _legend(fig: Figure, labels: Sequence[str], palette: Mapping[str, str], titl
 
     handles = [Line2D([], [], color=palette[lab], lw=2.2, label=lab) for lab in labels]
     if handles:
-        fig.legend(handles=handles, loc="outside upper center", ncols=min(len(handles), 7), title=title,
-                   fontsize="medium", handlelength=1.8)  # fmt: skip
+        fig.legend(
+            handles=handles,
+            loc="outside upper center",
+            ncols=min(len(handles), 7),
+            title=title,
+            fontsize="medium",
+            handlelength=1.8,
+        )
 
 
 def curves_figure(cs: CurveSet, *, palette: Mapping[str, str] | None = None, ncols: int = 2) -> Figure:
@@ -172,7 +213,7 @@ def curves_figure(cs: CurveSet, *, palette: Mapping[str, str] | None = None, nco
     palette = dict(palette or arm_palette(cs.labels))
     drawn_labels = [lab for lab in cs.labels if lab in set(cs.summary["label"])]
     with style():
-        fig, axes = _grid(len(cs.panels), ncols, (5.6, 3.9))
+        fig, axes = _grid(len(cs.panels), ncols, (5.6, 3.9) if len(cs.panels) > 1 else (7.6, 4.6))
         for ax, panel in zip(axes, cs.panels, strict=True):
             rows = cs.summary[cs.summary["panel"] == panel]
             ax.set_title(panel)
@@ -185,12 +226,13 @@ def curves_figure(cs: CurveSet, *, palette: Mapping[str, str] | None = None, nco
             ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 5))
             ax.margins(x=0.01)
         _legend(fig, drawn_labels, palette)
-        _footer(fig, [_seed_note(cs), *_partial_lines(cs)])
+        _footer(fig, [seed_note(cs), *_partial_lines(cs)])
     return fig
 
 
 def _partial_lines(cs: CurveSet) -> list[str]:
-    """'missing: Ant-v5: tc, prop' for panels that have data but lack some arms."""
+    """'missing: Ant-v5: tc, prop' for panels that have data but lack some arms, and one line per
+    cell with only some of its runs drawn (the others failed, diverged or are unfinished)."""
     out = []
     for panel in cs.panels:
         if cs.summary[cs.summary["panel"] == panel].empty:
@@ -198,7 +240,8 @@ def _partial_lines(cs: CurveSet) -> list[str]:
         lacking = [c.label for c in cs.cells if c.panel == panel and c.plotted == 0]
         if lacking:
             out.append(f"{panel}: {', '.join(lacking)}")
-    return ["missing: " + "; ".join(out)] if out else []
+    partial = [c.line().removeprefix(f"{c.figure} ") for c in cs.cells if c.plotted and not c.complete]
+    return (["missing: " + "; ".join(out)] if out else []) + partial
 
 
 def figure8(cs: CurveSet, *, palette: Mapping[str, str] | None = None) -> Figure:
@@ -221,16 +264,34 @@ def figure8(cs: CurveSet, *, palette: Mapping[str, str] | None = None) -> Figure
                     ax.set_xlabel("epochs")
                 if rows.empty:
                     no_data = cs.summary[cs.summary["panel"] == panel].empty
-                    ax.text(0.5, 0.5, f"no runs: {cs.panel_hint(panel)}" if no_data and i == 0 else "no data",
-                            transform=ax.transAxes, ha="center", va="center", color=MISSING_COLOUR,
-                            fontsize="x-small", style="italic", wrap=True)  # fmt: skip
+                    ax.text(
+                        0.5,
+                        0.5,
+                        f"no runs: {cs.panel_hint(panel)}" if no_data and i == 0 else "no data",
+                        transform=ax.transAxes,
+                        ha="center",
+                        va="center",
+                        color=MISSING_COLOUR,
+                        fontsize="x-small",
+                        style="italic",
+                        wrap=True,
+                    )
                     continue
                 plot_curves(rows, ax=ax, palette=palette, order=cs.labels)
-                if key in GRAD_KEYS and (rows["mean"] > 0).all():
+                if key in GRAD_KEYS and _wide_positive(cs.summary[cs.summary["key"] == key]["mean"]):
                     ax.set_yscale("log")
+                else:
+                    ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 5))
         _legend(fig, drawn, palette)
-        _footer(fig, [_seed_note(cs), *_partial_lines(cs)])
+        _footer(fig, [seed_note(cs), *_partial_lines(cs)])
     return fig
+
+
+def _wide_positive(values: pd.Series, decades: float = 1.3) -> bool:
+    """Log scale only for positive values spanning more than ``decades`` (e.g. 1e-6 and 1e-2 aux grads)."""
+    v = values.to_numpy(dtype=float)
+    v = v[np.isfinite(v)]
+    return bool(v.size) and v.min() > 0 and math.log10(v.max() / v.min()) > decades
 
 
 def figure7(sc: SeedCurves) -> Figure:
@@ -251,8 +312,17 @@ def figure7(sc: SeedCurves) -> Figure:
             key = sc.aux_keys[loss]
             ax.set_title(loss)
             if sc.curves[sc.curves["key"] == key].empty:
-                ax.text(0.5, 0.5, f"no stored {key}", transform=ax.transAxes, ha="center", va="center",
-                        color=MISSING_COLOUR, fontsize="small", style="italic")  # fmt: skip
+                ax.text(
+                    0.5,
+                    0.5,
+                    f"no stored {key}",
+                    transform=ax.transAxes,
+                    ha="center",
+                    va="center",
+                    color=MISSING_COLOUR,
+                    fontsize="small",
+                    style="italic",
+                )
                 continue
             plot_seed_curves(sc.curves, key=key, seeds=sc.seeds, ax=ax)
             ax.set_ylabel(f"{key} (loss value)", fontsize="small")
@@ -260,8 +330,10 @@ def figure7(sc: SeedCurves) -> Figure:
         if sc.seeds:
             from matplotlib.lines import Line2D
 
-            handles = [Line2D([], [], color=SEED_COLOURS[i % len(SEED_COLOURS)], lw=2.2, label=f"seed {s}")
-                       for i, s in enumerate(sc.seeds)]  # fmt: skip
+            handles = [
+                Line2D([], [], color=SEED_COLOURS[i % len(SEED_COLOURS)], lw=2.2, label=f"seed {s}")
+                for i, s in enumerate(sc.seeds)
+            ]
             fig.legend(handles=handles, loc="outside upper center", ncols=len(handles))
         _footer(fig, sc.notes)
     return fig

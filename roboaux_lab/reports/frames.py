@@ -9,6 +9,7 @@ their label strings, which only serve as a fallback when a config column is miss
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -22,10 +23,17 @@ DEFAULT_KEY = "rollout/return_history"
 THESIS_ENVS = ("Ant-v5", "HalfCheetah-v5", "Humanoid-v5", "HumanoidStandup-v5")
 PRIORS = ("caus", "prop", "repeat", "tc")
 """The four robotic priors: the thesis' "all" arm (predict is not one of them)."""
-LOSS_ALIASES = {"temporal_coherence": "tc", "proportionality": "prop", "causality": "caus",
-                "repeatability": "repeat", "prediction": "predict"}  # fmt: skip
+LOSS_ALIASES = {
+    "temporal_coherence": "tc",
+    "proportionality": "prop",
+    "causality": "caus",
+    "repeatability": "repeat",
+    "prediction": "predict",
+}
 NORM_ALIASES = {"no_norm": "none", "clip_norm": "clip", "init_norm": "initial", "cont_norm": "continuous"}
 NORM_ORDER = ("none", "clip", "initial", "continuous")
+FIGURE7_SEEDS = (1, 2)
+"""The thesis' figure 7 compares seeds 1 and 2 (else the first two seeds stored are drawn)."""
 NO_AUX_ARMS = {"", "no aux", "no-aux", "noaux", "none", "baseline", "no_aux"}
 
 DEFAULT_STUDIES = {
@@ -90,12 +98,12 @@ def norm_name(row: pd.Series) -> str:
     name = row.get("norm.name")
     if isinstance(name, str):
         return NORM_ALIASES.get(name, name)
-    arm = str(row.get("arm") or "")
-    return NORM_ALIASES.get(arm.split("+")[0].strip(), arm.split("+")[0].strip() or "?")
+    head = re.split(r"[+,]", str(row.get("arm") or ""))[0].strip()  # "clip + caus", "clip, no aux"
+    return NORM_ALIASES.get(head, head or "?")
 
 
 def env_base(env_id: str) -> str:
-    """"Humanoid-v5" -> "Humanoid" (so v4 runs still fill the Humanoid panel)."""
+    """ "Humanoid-v5" -> "Humanoid" (so v4 runs still fill the Humanoid panel)."""
     head, sep, tail = env_id.rpartition("-v")
     return head if sep and tail.isdigit() else env_id
 
@@ -179,18 +187,24 @@ def load_study(study: str, db: str | None) -> StudyData:
     return StudyData(study=study, db=db, where=where, runs=df)
 
 
-def with_labels(runs: pd.DataFrame, role: Callable[[pd.Series], str]) -> pd.DataFrame:
+def with_labels(
+    runs: pd.DataFrame, role: Callable[[pd.Series], str], within: Sequence[str] = ("env",)
+) -> pd.DataFrame:
     """``runs`` plus a ``label`` column (the figure role of each run's arm).
 
-    Two different arms that map to one role (e.g. the same losses under two profiles) stay apart as
-    ``"label [arm]"``, so seeds of different configs are never averaged together.
+    Two different arms that map to one role within one panel (``within``: e.g. the same losses
+    under two profiles on one env) stay apart as ``"label [arm]"``, so seeds of different configs
+    are never averaged together.
     """
     out = runs.copy()
     out["label"] = [role(r) for _, r in out.iterrows()] if len(out) else pd.Series(dtype=object)
-    arms_per_label = out.groupby("label")["arm"].nunique()
-    for label in arms_per_label[arms_per_label > 1].index:
-        rows = out["label"] == label
-        out.loc[rows, "label"] = [f"{label} [{a}]" for a in out.loc[rows, "arm"]]
+    if out.empty:
+        return out
+    arms = out.groupby([*within, "label"])["arm"].transform("nunique")
+    clash = arms > 1
+    out.loc[clash, "label"] = [
+        f"{lab} [{arm}]" for lab, arm in zip(out.loc[clash, "label"], out.loc[clash, "arm"], strict=True)
+    ]
     return out
 
 
@@ -307,8 +321,16 @@ def cells(
             counts = rows["state"].value_counts().to_dict()
             plotted = int(rows["state"].isin(states).sum())
             env = panel if panel_col == "env" else None
-            out.append(Cell(figure, panel, label, plotted, {str(k): int(v) for k, v in counts.items()},
-                            study_hint(study, env)))  # fmt: skip
+            out.append(
+                Cell(
+                    figure,
+                    panel,
+                    label,
+                    plotted,
+                    {str(k): int(v) for k, v in counts.items()},
+                    study_hint(study, env),
+                )
+            )
     return out
 
 
@@ -379,16 +401,20 @@ def _curve_set(
     plotted = labelled[labelled["state"].isin(SUCCEEDED)]
     labels = arm_order([*expected, *plotted["label"].unique()])
     labels = [lab for lab in labels if lab in expected or lab in set(plotted["label"])]
-    curves = load_curves(data, keys, plotted) if len(plotted) else pd.DataFrame(
-        columns=["env", "label", "seed", "epoch", "key", "value", "job", "arm"])  # fmt: skip
+    curves = (
+        load_curves(data, keys, plotted)
+        if len(plotted)
+        else pd.DataFrame(columns=["env", "label", "seed", "epoch", "key", "value", "job", "arm"])
+    )
     if panel_col != "env" and len(curves):
         curves = curves.merge(plotted[["job", "arm", panel_col]], on=["job", "arm"], how="inner")
     curves = curves.rename(columns={panel_col: "panel"}) if len(curves) else curves.assign(panel=[])
     by = ("panel", "label", "key") if len(keys) > 1 else ("panel", "label")
     summary = summarise(curves, band, by=by)
     cs = cells(figure, labelled, panels, labels, data.study, panel_col=panel_col)
-    return CurveSet(figure, data.study, key, band, summary, panels, labels, cs,
-                    _seeds(curves, "panel"), list(notes))  # fmt: skip
+    return CurveSet(
+        figure, data.study, key, band, summary, panels, labels, cs, _seeds(curves, "panel"), list(notes)
+    )
 
 
 def figure5_frames(data: StudyData, key: str = DEFAULT_KEY, band: str = "t68") -> CurveSet:
@@ -396,24 +422,37 @@ def figure5_frames(data: StudyData, key: str = DEFAULT_KEY, band: str = "t68") -
     from roboaux_lab.reports.palette import THESIS_ORDER
 
     labelled = with_labels(data.runs, role_losses)
-    return _curve_set("figure5", data, labelled, key=key, band=band,
-                      panels=thesis_env_order(_present(labelled, "env")), expected=THESIS_ORDER)  # fmt: skip
+    return _curve_set(
+        "figure5",
+        data,
+        labelled,
+        key=key,
+        band=band,
+        panels=thesis_env_order(_present(labelled, "env")),
+        expected=THESIS_ORDER,
+    )
 
 
 def figure6_frames(data: StudyData, key: str = DEFAULT_KEY, band: str = "t68") -> CurveSet:
     """Figure 6: the four envs x {no aux, all (the four priors)}."""
     labelled = with_labels(data.runs, role_losses)
-    return _curve_set("figure6", data, labelled, key=key, band=band,
-                      panels=thesis_env_order(_present(labelled, "env")), expected=("no aux", "all"))  # fmt: skip
+    return _curve_set(
+        "figure6",
+        data,
+        labelled,
+        key=key,
+        band=band,
+        panels=thesis_env_order(_present(labelled, "env")),
+        expected=("no aux", "all"),
+    )
 
 
 def _one_env(labelled: pd.DataFrame, base: str, figure: str) -> tuple[pd.DataFrame, str, list[str]]:
-    """Keep one env (the thesis': ``base``, any version); say which other envs were left out."""
+    """Keep one env: the thesis' ``base`` (any version), else the first env the study has."""
     envs = _present(labelled, "env")
     match = [e for e in envs if env_base(e) == base]
     env = match[0] if match else (envs[0] if envs else f"{base}-v5")
-    others = [e for e in envs if e != env]
-    notes = [f"{figure}: only {env} is drawn; runs of {', '.join(others)} left out"] if others else []
+    notes = [] if match or not envs else [f"{figure}: the study has no {base} runs; drawing {env} instead"]
     return labelled[labelled["env"] == env], env, notes
 
 
@@ -421,8 +460,9 @@ def figure4_frames(data: StudyData, key: str = DEFAULT_KEY, band: str = "t68") -
     """Figure 4: Humanoid, caus on the actor / critic / both representations, and no aux."""
     labelled, env, notes = _one_env(with_labels(data.runs, role_apply), "Humanoid", "figure4")
     expected = ("no aux", "caus (actor)", "caus (critic)", "caus (both)")
-    return _curve_set("figure4", data, labelled, key=key, band=band, panels=[env], expected=expected,
-                      notes=notes)  # fmt: skip
+    return _curve_set(
+        "figure4", data, labelled, key=key, band=band, panels=[env], expected=expected, notes=notes
+    )
 
 
 GRAD_KEYS = ("grads/actor", "grads/critic", "grads/aux")
@@ -431,14 +471,25 @@ GRAD_KEYS = ("grads/actor", "grads/critic", "grads/aux")
 def figure8_frames(data: StudyData, key: str = DEFAULT_KEY, band: str = "t68") -> CurveSet:
     """Figure 8: per normaliser (panels), with and without the aux loss (labels): the mean |g| of the
     actor, critic and aux gradients and the reward (``summary`` has a ``key`` column)."""
-    labelled = with_labels(data.runs, role_losses)
-    labelled["norm"] = [norm_name(r) for _, r in labelled.iterrows()] if len(labelled) else []
-    labelled, env, notes = _one_env(labelled, "Humanoid", "figure8")
+    runs = data.runs.copy()
+    runs["norm"] = [norm_name(r) for _, r in runs.iterrows()] if len(runs) else []
+    labelled = with_labels(runs, role_losses, within=("env", "norm"))
+    labelled, _, notes = _one_env(labelled, "Humanoid", "figure8")
     present = _present(labelled, "norm")
-    norms = [n for n in NORM_ORDER] + [n for n in present if n not in NORM_ORDER]
+    norms = [*NORM_ORDER, *(n for n in present if n not in NORM_ORDER)]
     aux = [lab for lab in _present(labelled, "label") if lab != "no aux"] or ["caus"]
-    return _curve_set("figure8", data, labelled, key=key, band=band, panels=norms, expected=["no aux", *aux],
-                      panel_col="norm", keys=[*GRAD_KEYS, key], notes=notes)  # fmt: skip
+    return _curve_set(
+        "figure8",
+        data,
+        labelled,
+        key=key,
+        band=band,
+        panels=norms,
+        expected=["no aux", *aux],
+        panel_col="norm",
+        keys=[*GRAD_KEYS, key],
+        notes=notes,
+    )
 
 
 @dataclass(frozen=True)
@@ -470,7 +521,8 @@ def figure7_frames(data: StudyData, key: str = DEFAULT_KEY, seeds: Sequence[int]
     labelled, env, notes = _one_env(with_labels(data.runs, role_losses), "Humanoid", "figure7")
     plotted = labelled[labelled["state"].isin(SUCCEEDED) & (labelled["label"] == "all")]
     have = sorted(int(s) for s in plotted["seed"].unique())
-    chosen = [s for s in have if s in set(seeds)] if seeds else have[:2]
+    thesis = [s for s in FIGURE7_SEEDS if s in have]
+    chosen = [s for s in have if s in set(seeds)] if seeds else thesis if len(thesis) == 2 else have[:2]
     if seeds and (absent := sorted(set(seeds) - set(have))):
         notes.append(f"figure7 {env} / all: seeds {absent} have no succeeded run")
     elif len(chosen) < 2:
@@ -490,7 +542,9 @@ def figure7_frames(data: StudyData, key: str = DEFAULT_KEY, seeds: Sequence[int]
         if chosen and not found:
             notes.append(f"figure7 {env} / all: no stored aux/*/{loss} values")
     if chosen and key not in stored:
-        raise ReportError(f"unknown key {key!r} for study {data.study!r}; stored keys: {', '.join(sorted(stored))}")
+        raise ReportError(
+            f"unknown key {key!r} for study {data.study!r}; stored keys: {', '.join(sorted(stored))}"
+        )
     wanted = {key, *aux_keys.values()}
     df = df[df["key"].isin(wanted)].reset_index(drop=True)
     cs = cells("figure7", labelled, [env], ["all"], data.study)

@@ -8,31 +8,49 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
+import matplotlib as mpl
 from matplotlib.figure import Figure
 
 from roboaux_lab.reports import frames as fr
 from roboaux_lab.reports.errors import ReportError
 from roboaux_lab.reports.stats import BANDS
 
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from roboaux_lab.reports.architecture import NetSizes
+
 FIGURES = tuple(f"figure{i}" for i in range(1, 9))
 FORMATS = ("png", "pdf", "svg")
 DPI = 150
 CAPTIONS = {
-    "figure1": "The state-prediction network drawn as an autoencoder: the representation g encodes s_t into "
-               "z_t; the prediction head decodes [z_t, a_t] into the next state (layer sizes as built).",
-    "figure2": "DDPG with robotic auxiliary losses: actor and critic each own a representation g whose output "
-               "z feeds the auxiliary losses (layer sizes as built).",
+    "figure1": (
+        "The state-prediction network drawn as an autoencoder: the representation g encodes s_t into z_t; "
+        "the prediction head decodes [z_t, a_t] into the next state (layer sizes as built)."
+    ),
+    "figure2": (
+        "DDPG with robotic auxiliary losses: actor and critic each own a representation g whose output z "
+        "feeds the auxiliary losses (layer sizes as built)."
+    ),
     "figure3": "The four MuJoCo environments (gymnasium v5), rendered offscreen after reset(seed=0).",
     "figure4": "Humanoid: the causality loss applied to the actor, the critic, or both, and no aux loss.",
-    "figure5": "Individual auxiliary losses per environment: no aux, tc, prop, caus, repeat, predict; "
-               "mean over seeds (line) and band.",
+    "figure5": (
+        "Individual auxiliary losses per environment: no aux, tc, prop, caus, repeat, predict; "
+        "mean over seeds (line) and band."
+    ),
     "figure6": "Joint robotic auxiliary losses per environment: no aux and all four priors together.",
-    "figure7": "Humanoid with all four priors, two seeds: the reward (top) and each aux loss value during training.",
-    "figure8": "Per normaliser: mean |g| of the actor, critic and aux gradients, and the reward, "
-               "with and without the causality loss.",
-}  # fmt: skip
+    "figure7": (
+        "Humanoid with all four priors, two seeds: the reward (top) and each aux loss value during training."
+    ),
+    "figure8": (
+        "Per normaliser: mean |g| of the actor, critic and aux gradients, and the reward, "
+        "with and without the causality loss."
+    ),
+}
 
 
 @dataclass
@@ -71,7 +89,8 @@ def save(fig: Figure, out: Path, name: str, formats: Sequence[str]) -> list[Path
     meta = {"png": {"Software": None}, "pdf": {"CreationDate": None, "Producer": None}, "svg": {"Date": None}}
     for fmt in check_formats(formats):
         path = out / f"{name}.{fmt}"
-        fig.savefig(path, format=fmt, dpi=DPI, bbox_inches="tight", metadata=meta[fmt])
+        with mpl.rc_context({"svg.hashsalt": name}):  # stable SVG ids: same figure, same bytes
+            fig.savefig(path, format=fmt, dpi=DPI, bbox_inches="tight", metadata=meta[fmt])
         paths.append(path)
     return paths
 
@@ -79,7 +98,7 @@ def save(fig: Figure, out: Path, name: str, formats: Sequence[str]) -> list[Path
 # --- figures 1-3: no runs needed -------------------------------------------------------------------
 
 
-def architecture_sizes(study: str | None, db: str | None, env: str | None) -> tuple[object, str]:
+def architecture_sizes(study: str | None, db: str | None, env: str | None) -> tuple[NetSizes, str]:
     """Layer sizes from the study's first run's stored config (or the defaults), for ``env``."""
     from roboaux_lab.config import NetConfig
     from roboaux_lab.reports.architecture import DEFAULT_ENV, net_sizes
@@ -87,27 +106,39 @@ def architecture_sizes(study: str | None, db: str | None, env: str | None) -> tu
     net, env_id, source = NetConfig(), env or DEFAULT_ENV, "default config"
     if study is not None:
         data = fr.load_study(study, db)
-        row = data.runs.iloc[0]
-        net = NetConfig(width=int(row.get("net.width", net.width)), depth=int(row.get("net.depth", net.depth)),
-                        layer_norm=bool(row.get("net.layer_norm", net.layer_norm)))  # fmt: skip
+        same_env = data.runs[data.runs["env"] == env] if env else data.runs.iloc[:0]
+        row = (same_env if len(same_env) else data.runs).iloc[0]
+        net = NetConfig(
+            width=int(row.get("net.width", net.width)),
+            depth=int(row.get("net.depth", net.depth)),
+            layer_norm=bool(row.get("net.layer_norm", net.layer_norm)),
+        )
         env_id = env or str(row["env"])
         source = f"config of study {study!r} (job {str(row['job'])[:12]})"
     return net_sizes(env_id, net.width, net.depth, net.layer_norm), source
 
 
-def architecture(name: str, *, study: str | None = None, db: str | None = None, env: str | None = None,
-                 formats: Sequence[str] = ("png",), out: Path = Path("reports")) -> Result:  # fmt: skip
+def architecture(
+    name: str,
+    *,
+    study: str | None = None,
+    db: str | None = None,
+    env: str | None = None,
+    formats: Sequence[str] = ("png",),
+    out: Path = Path("reports"),
+) -> Result:
     """Figure 1 (predictor) or 2 (DDPG + aux losses)."""
     from roboaux_lab.reports import architecture as arch
 
     sizes, source = architecture_sizes(study, db, env)
     draw = arch.figure1 if name == "figure1" else arch.figure2
-    paths = save(draw(sizes), out, name, formats)  # type: ignore[arg-type]
+    paths = save(draw(sizes), out, name, formats)
     return Result(name, paths, [], study, CAPTIONS[name], f"sizes from the {source}")
 
 
-def renders(*, envs: Sequence[str] | None = None, formats: Sequence[str] = ("png",),
-            out: Path = Path("reports")) -> Result:  # fmt: skip
+def renders(
+    *, envs: Sequence[str] | None = None, formats: Sequence[str] = ("png",), out: Path = Path("reports")
+) -> Result:
     """Figure 3: offscreen renders of the envs (default: the thesis' four, v5)."""
     from roboaux_lab.reports.render import figure3, render_envs
 
@@ -131,9 +162,17 @@ def _attempts(data: fr.StudyData) -> list[int]:
     return sorted(int(a) for a in plotted["attempt"].dropna().unique())
 
 
-def curve_figure(name: str, *, study: str | None = None, db: str | None = None, key: str = fr.DEFAULT_KEY,
-                 band: str = "t68", formats: Sequence[str] = ("png",), out: Path = Path("reports"),
-                 seeds: Sequence[int] | None = None) -> Result:  # fmt: skip
+def curve_figure(
+    name: str,
+    *,
+    study: str | None = None,
+    db: str | None = None,
+    key: str = fr.DEFAULT_KEY,
+    band: str = "t68",
+    formats: Sequence[str] = ("png",),
+    out: Path = Path("reports"),
+    seeds: Sequence[int] | None = None,
+) -> Result:
     """Figures 4-8 from the store.
 
     Raises:
@@ -150,29 +189,128 @@ def curve_figure(name: str, *, study: str | None = None, db: str | None = None, 
     fr.check_key(data, key)
     if name == "figure7":
         sc = fr.figure7_frames(data, key, seeds)
-        missing, empty, fig_fn = sc.missing, sc.curves.empty, lambda: figures.figure7(sc)
+        missing, empty = sc.missing, sc.curves.empty
+        fig_fn: Callable[[], Figure] = partial(figures.figure7, sc)
         detail = f"study {study!r}, {sc.env}, seeds {', '.join(map(str, sc.seeds)) or 'none'}; y = {key}"
     else:
         if name not in CURVE_FRAMES:
             raise ReportError(f"unknown figure {name!r}; valid: {', '.join(FIGURES)}")
         cs = CURVE_FRAMES[name](data, key, band)
         missing, empty = cs.missing, cs.summary.empty
-        fig_fn = (lambda: figures.figure8(cs)) if name == "figure8" else (lambda: figures.curves_figure(cs))
-        detail = f"study {study!r}; y = {key}; {figures._seed_note(cs) or 'no seeds'}"
+        fig_fn = partial(figures.figure8 if name == "figure8" else figures.curves_figure, cs)
+        detail = f"study {study!r}; y = {key}; {figures.seed_note(cs) or 'no seeds'}"
     if empty:
-        raise fr.NothingToDraw(f"{name}: no finished runs to draw in study {study!r} at {data.where}; "
-                               f"run {fr.study_hint(study)}", missing)  # fmt: skip
+        raise fr.NothingToDraw(
+            f"{name}: no finished runs to draw in study {study!r} at {data.where}; "
+            f"run {fr.study_hint(study)}",
+            missing,
+        )
     paths = save(fig_fn(), out, name, formats)
     return Result(name, paths, missing, study, CAPTIONS[name], detail, _attempts(data))
 
 
-def figure(name: str, **kw: object) -> Result:
+def figure(name: str, **kw: Any) -> Result:
     """Any figure by name (``figure1`` ... ``figure8``); keyword arguments as the functions above."""
     if name not in FIGURES:
         raise ReportError(f"unknown figure {name!r}; valid: {', '.join(FIGURES)}")
     if name in ("figure1", "figure2"):
-        return architecture(name, **{k: v for k, v in kw.items() if k in ("study", "db", "env", "formats", "out")})  # type: ignore[arg-type]
+        return architecture(
+            name, **{k: v for k, v in kw.items() if k in ("study", "db", "env", "formats", "out")}
+        )
     if name == "figure3":
-        return renders(**{k: v for k, v in kw.items() if k in ("envs", "formats", "out")})  # type: ignore[arg-type]
-    return curve_figure(name, **{k: v for k, v in kw.items()
-                                 if k in ("study", "db", "key", "band", "formats", "out", "seeds")})  # type: ignore[arg-type]
+        return renders(**{k: v for k, v in kw.items() if k in ("envs", "formats", "out")})
+    return curve_figure(
+        name,
+        **{k: v for k, v in kw.items() if k in ("study", "db", "key", "band", "formats", "out", "seeds")},
+    )
+
+
+# --- tables ----------------------------------------------------------------------------------------------
+
+
+def table1(
+    *,
+    studies: Sequence[str] | None = None,
+    db: str | None = None,
+    out: Path = Path("reports"),
+    csv: bool = False,
+) -> Result:
+    """Table 1 from the stored configs of the plotted (succeeded) runs: ``out/table1.md`` (+ ``.csv``)."""
+    from roboaux_lab.reports import tables
+
+    runs, chosen = tables.plotted_runs(studies, db)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "table1.md"
+    path.write_text(tables.table1_markdown(runs, chosen))
+    paths = [path]
+    if csv:
+        tables.table1(runs).to_csv(out / "table1.csv", index=False)
+        paths.append(out / "table1.csv")
+    attempts = sorted(int(a) for a in runs["attempt"].dropna().unique())
+    return Result(
+        "table1",
+        paths,
+        [],
+        ", ".join(chosen) or None,
+        "Model hyperparameters of the plotted runs.",
+        f"{len(runs)} succeeded runs",
+        attempts,
+    )
+
+
+def score_stats(
+    *,
+    study: str | None = None,
+    db: str | None = None,
+    key: str = fr.DEFAULT_KEY,
+    last: int = 10,
+    reps: int = 10_000,
+    seed: int = 0,
+    out: Path = Path("reports"),
+    csv: bool = True,
+    name: str = "stats",
+) -> tuple[Result, pd.DataFrame]:
+    """The "does it help?" table: ``out/stats.md`` and ``out/stats.csv``; also returns the DataFrame."""
+    import math
+
+    from roboaux_lab.reports import tables
+
+    if last < 1 or reps < 100:
+        raise ReportError(f"need --last >= 1 and --reps >= 100, got {last} and {reps}")
+    study = study or fr.DEFAULT_STUDIES["stats"]
+    data = fr.load_study(study, db)
+    scores = tables.final_frame(data, key, last)
+    if scores.empty:
+        raise fr.NothingToDraw(
+            f"stats: no finished runs in study {study!r} at {data.where}; run {fr.study_hint(study)}"
+        )
+    table = tables.score_table(scores, reps=reps, seed=seed)
+    text = tables.score_markdown(table, study=study, key=key, last=last, reps=reps, seed=seed)
+    bad = scores[[not math.isfinite(v) for v in scores["score"]]]
+    missing = [
+        f"{name} {r.env} / {r.label}: seed {r.seed} has a non-finite final score, left out"
+        for r in bad.itertuples()
+    ]
+    labelled = fr.with_labels(data.runs, fr.role_losses)
+    left_out = labelled[labelled["state"] != "succeeded"]
+    for (env, label), rows in left_out.groupby(["env", "label"]):
+        counts = ", ".join(f"{n} {s}" for s, n in sorted(rows["state"].value_counts().items()))
+        missing.append(f"{name} {env} / {label}: left out ({counts})")
+    if "no aux" not in set(scores["label"]):
+        missing.append(f"{name}: no 'no aux' runs in study {study!r}: no probability of improvement")
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / f"{name}.md"]
+    paths[0].write_text(text + "".join(f"- {m}\n" for m in missing))
+    if csv:
+        table.to_csv(out / f"{name}.csv", index=False)
+        paths.append(out / f"{name}.csv")
+    res = Result(
+        name,
+        paths,
+        missing,
+        study,
+        "Final-score statistics per env and arm.",
+        f"study {study!r}; last {last} epochs of {key}",
+        _attempts(data),
+    )
+    return res, table

@@ -29,9 +29,21 @@ FIXED: dict[str, str] = {
 }
 
 EXTRA = (
-    "#e377c2", "#8c564b", "#7f7f7f", "#bcbd22", "#17becf", "#9467bd", "#1f77b4",
-    "#d62728", "#2ca02c", "#ff7f0e", "#393b79", "#637939", "#8c6d31", "#843c39",
-)  # fmt: skip
+    "#e377c2",
+    "#8c564b",
+    "#7f7f7f",
+    "#bcbd22",
+    "#17becf",
+    "#9467bd",
+    "#1f77b4",
+    "#d62728",
+    "#2ca02c",
+    "#ff7f0e",
+    "#393b79",
+    "#637939",
+    "#8c6d31",
+    "#843c39",
+)
 """Colours for arms the thesis did not have (tab10 and tab20b shades; none equals a fixed colour)."""
 
 SEED_COLOURS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02")

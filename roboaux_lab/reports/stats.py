@@ -40,7 +40,10 @@ def _betacf(a: float, b: float, x: float) -> float:
     h = d
     for m in range(1, 20_000):
         m2 = 2 * m
-        for aa in (m * (b - m) * x / ((qam + m2) * (a + m2)), -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))):
+        for aa in (
+            m * (b - m) * x / ((qam + m2) * (a + m2)),
+            -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2)),
+        ):
             d = 1.0 + aa * d
             d = 1.0 / (d if abs(d) > tiny else tiny)
             c = 1.0 + aa / c
@@ -193,7 +196,7 @@ def _poi_task(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.floa
     """Vectorised over resamples: x (R, n), y (R, m) -> (R,) fraction of pairs x > y, ties 1/2."""
     gt = (x[:, :, None] > y[:, None, :]).mean(axis=(1, 2))
     eq = (x[:, :, None] == y[:, None, :]).mean(axis=(1, 2))
-    return gt + 0.5 * eq
+    return np.asarray(gt + 0.5 * eq, dtype=float)
 
 
 # --- stratified bootstrap (rliable.library.StratifiedBootstrap, percentile method) -------------
@@ -211,16 +214,18 @@ def _percentile_ci(samples: NDArray[np.float64], size: float) -> tuple[float, fl
 
 
 def _batched_mean(resamples: list[NDArray[np.float64]]) -> NDArray[np.float64]:
-    return np.mean([r.mean(axis=1) for r in resamples], axis=0)
+    return np.asarray(np.mean([r.mean(axis=1) for r in resamples], axis=0), dtype=float)
 
 
 def _batched_iqm(resamples: list[NDArray[np.float64]]) -> NDArray[np.float64]:
     x = np.sort(np.concatenate(resamples, axis=1), axis=1)
     cut = int(0.25 * x.shape[1])
-    return x[:, cut : x.shape[1] - cut].mean(axis=1)
+    return np.asarray(x[:, cut : x.shape[1] - cut].mean(axis=1), dtype=float)
 
 
-STATISTICS: dict[str, tuple[Callable[[Scores], float], Callable[[list[NDArray[np.float64]]], NDArray[np.float64]]]] = {
+STATISTICS: dict[
+    str, tuple[Callable[[Scores], float], Callable[[list[NDArray[np.float64]]], NDArray[np.float64]]]
+] = {
     "mean": (aggregate_mean, _batched_mean),
     "iqm": (iqm, _batched_iqm),
 }
@@ -279,7 +284,9 @@ def poi_bootstrap_ci(
     """
     xs, ys = _tasks(x), _tasks(y)
     point = probability_of_improvement(xs, ys)
-    per_task = [_poi_task(_resample(a, reps, rng), _resample(b, reps, rng)) for a, b in zip(xs, ys, strict=True)]
+    per_task = [
+        _poi_task(_resample(a, reps, rng), _resample(b, reps, rng)) for a, b in zip(xs, ys, strict=True)
+    ]
     lo, hi = _percentile_ci(np.mean(per_task, axis=0), size)
     return point, lo, hi
 
