@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import functools
 import sys
-from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.markup import escape
 
 from roboaux_lab.config import ConfigError, config_keys
+from roboaux_lab.db.cli import db_app
+from roboaux_lab.errors import clean_errors, err
+from roboaux_lab.reports.cli import report_app
 
 app = typer.Typer(
     name="roboaux",
@@ -22,31 +22,7 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
 )
-err = Console(stderr=True)
-F = TypeVar("F", bound=Callable[..., Any])
-
-
-def clean_errors(fn: F) -> F:
-    """Turn the lab's known error types into one red line and a non-zero exit, no traceback."""
-
-    @functools.wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        from roboaux_lab.errors import known_errors
-
-        try:
-            return fn(*args, **kwargs)
-        except Exception as e:
-            if not isinstance(e, known_errors()):
-                raise
-            err.print(f"[bold red]error:[/] {escape(str(e))}", highlight=False, soft_wrap=True)
-            raise typer.Exit(2) from None
-        except KeyboardInterrupt:
-            err.print("[yellow]interrupted[/]: the last checkpoint is kept; run the same command to resume")
-            raise typer.Exit(130) from None
-
-    return wrapper  # type: ignore[return-value]
-
-
+__all__ = ["app", "clean_errors", "err", "main"]
 @app.callback()
 def _root(
     version: Annotated[bool, typer.Option("--version", help="Print the version and exit.")] = False,
@@ -100,10 +76,7 @@ def train(
                   out=out, runs_dir=runs_dir, fresh=fresh, console=Console())
 
 
-# Sub-commands live with their parts; imported after clean_errors exists (they use it).
-from roboaux_lab.db.cli import db_app  # noqa: E402
-from roboaux_lab.reports.cli import report_app  # noqa: E402
-
+# Sub-commands live with their parts.
 app.add_typer(db_app, name="db")
 app.add_typer(report_app, name="report")
 

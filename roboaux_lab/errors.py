@@ -7,7 +7,14 @@ torch just to learn what the trainer's errors are.
 
 from __future__ import annotations
 
+import functools
 import sys
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import typer
+from rich.console import Console
+from rich.markup import escape
 
 _ERRORS: tuple[tuple[str, str], ...] = (
     ("roboaux_lab.config", "ConfigError"),
@@ -31,3 +38,26 @@ def known_errors() -> tuple[type[Exception], ...]:
         if isinstance(cls, type) and issubclass(cls, Exception):
             found.append(cls)
     return tuple(found)
+
+
+err = Console(stderr=True)
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def clean_errors(fn: F) -> F:
+    """Turn the lab's known error types into one red line and a non-zero exit, no traceback."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except Exception as e:
+            if not isinstance(e, known_errors()):
+                raise
+            err.print(f"[bold red]error:[/] {escape(str(e))}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+        except KeyboardInterrupt:
+            err.print("[yellow]interrupted[/]: the last checkpoint is kept; run the same command to resume")
+            raise typer.Exit(130) from None
+
+    return wrapper  # type: ignore[return-value]

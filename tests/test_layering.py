@@ -56,3 +56,13 @@ def test_config_and_registry_are_stdlib_only(name: str) -> None:
 
 def test_the_trainer_is_really_checked() -> None:
     assert len(_files("train")) >= 3 and len(_files("losses")) >= 5
+
+
+def test_the_cli_loads_without_torch() -> None:
+    # `roboaux report ...` and `roboaux db ...` must not pay for (or need) torch
+    import subprocess
+    import sys
+
+    code = "import sys, roboaux_lab.cli; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

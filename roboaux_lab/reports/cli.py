@@ -17,7 +17,7 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
-from roboaux_lab.cli import clean_errors
+from roboaux_lab.errors import clean_errors
 from roboaux_lab.reports.errors import ReportError
 
 report_app = typer.Typer(

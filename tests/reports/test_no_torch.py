@@ -10,7 +10,7 @@ from pathlib import Path
 import roboaux_lab.reports
 
 REPORTS = Path(roboaux_lab.reports.__file__).parent
-FORBIDDEN = ("torch", "roboaux_lab.agent", "roboaux_lab.losses", "roboaux_lab.train", "roboaux_lab.errors")
+FORBIDDEN = ("torch", "roboaux_lab.agent", "roboaux_lab.losses", "roboaux_lab.train")
 
 
 def test_no_module_imports_torch_or_the_trainer() -> None:
