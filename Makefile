@@ -7,6 +7,10 @@ STAMP := $(VENV)/.installed
 .PHONY: install demo test test-all bench lint clean
 
 $(STAMP): pyproject.toml
+	@# MuJoCo's offscreen renderer (figure 3) needs EGL; install Debian's packages when we can.
+	@ldconfig -p 2>/dev/null | grep -q libEGL_mesa || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
+	  && (apt-get update -qq && apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null) \
+	  || echo "note: libegl1 libegl-mesa0 libgl1-mesa-dri missing: figure 3 cannot render"; }
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	# The CPU build of torch first: a plain `torch` would pull a multi-GB CUDA build.
