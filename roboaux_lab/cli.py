@@ -23,6 +23,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 __all__ = ["app", "clean_errors", "err", "main"]
+
+
 @app.callback()
 def _root(
     version: Annotated[bool, typer.Option("--version", help="Print the version and exit.")] = False,
@@ -55,25 +57,53 @@ def parse_sets(values: list[str] | None) -> dict[str, Any]:
 @clean_errors
 def train(
     env: Annotated[str, typer.Option(help="Gymnasium env id, e.g. HalfCheetah-v5.")] = "HalfCheetah-v5",
-    aux: Annotated[str, typer.Option(help="Aux losses, comma-separated: tc,prop,caus,repeat,predict; '' = none.")] = "",
-    apply: Annotated[str, typer.Option(help="Which representation the aux losses train: actor, critic, both.")] = "both",
+    aux: Annotated[
+        str, typer.Option(help="Aux losses, comma-separated: tc,prop,caus,repeat,predict; '' = none.")
+    ] = "",
+    apply: Annotated[
+        str, typer.Option(help="Which representation the aux losses train: actor, critic, both.")
+    ] = "both",
     norm: Annotated[str, typer.Option(help="Normaliser: none, clip, initial, continuous.")] = "continuous",
-    seed: Annotated[list[int] | None, typer.Option(help="Seed; repeat it to train several seeds as one pack.")] = None,
+    seed: Annotated[
+        list[int] | None, typer.Option(help="Seed; repeat it to train several seeds as one pack.")
+    ] = None,
     budget: Annotated[str, typer.Option(help="full (500 epochs), quick (50) or smoke (seconds).")] = "quick",
     epochs: Annotated[int | None, typer.Option(help="Override the budget's number of epochs.")] = None,
-    profile: Annotated[str, typer.Option(help="thesis (text, bugs fixed) or code (bug-compatible).")] = "thesis",
-    set_: Annotated[list[str] | None, typer.Option("--set", help="Any config key=value (repeatable).")] = None,
-    out: Annotated[Path | None, typer.Option(help="JSON-lines metrics file (default: in the job folder).")] = None,
-    runs_dir: Annotated[Path, typer.Option(help="Where job folders (checkpoints, replay) go.")] = Path("runner"),
+    profile: Annotated[
+        str, typer.Option(help="thesis (text, bugs fixed) or code (bug-compatible).")
+    ] = "thesis",
+    set_: Annotated[
+        list[str] | None, typer.Option("--set", help="Any config key=value (repeatable).")
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="JSON-lines metrics file (default: in the job folder).")
+    ] = None,
+    runs_dir: Annotated[Path, typer.Option(help="Where job folders (checkpoints, replay) go.")] = Path(
+        "runner"
+    ),
     fresh: Annotated[bool, typer.Option(help="Ignore existing checkpoints and start over.")] = False,
 ) -> None:
     """Train one job (or one pack of seeds) with a progress bar; resumes from its checkpoint."""
     from roboaux_lab.train.run import train_command
 
-    overrides = {"env.id": env, "aux.losses": [a for a in aux.split(",") if a], "aux.apply_to": apply,
-                 "norm.name": norm, **parse_sets(set_)}
-    train_command(seeds=seed or [0], budget=budget, epochs=epochs, profile=profile, overrides=overrides,
-                  out=out, runs_dir=runs_dir, fresh=fresh, console=Console())
+    overrides = {
+        "env.id": env,
+        "aux.losses": [a for a in aux.split(",") if a],
+        "aux.apply_to": apply,
+        "norm.name": norm,
+        **parse_sets(set_),
+    }
+    train_command(
+        seeds=seed or [0],
+        budget=budget,
+        epochs=epochs,
+        profile=profile,
+        overrides=overrides,
+        out=out,
+        runs_dir=runs_dir,
+        fresh=fresh,
+        console=Console(),
+    )
 
 
 # Sub-commands live with their parts.

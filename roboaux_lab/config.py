@@ -243,8 +243,9 @@ def canonical_names(cfg: RunConfig) -> RunConfig:
     if len(names) != len(cfg.aux.losses):
         raise ConfigError(f"config key 'aux.losses' names a loss twice: {list(cfg.aux.losses)}")
     ordered = tuple(sorted(names))
-    return replace(cfg, aux=replace(cfg.aux, losses=ordered, weights=weights),
-                   norm=replace(cfg.norm, name=norm))
+    return replace(
+        cfg, aux=replace(cfg.aux, losses=ordered, weights=weights), norm=replace(cfg.norm, name=norm)
+    )
 
 
 def config_keys() -> list[str]:
@@ -285,6 +286,19 @@ def apply_overrides_section(section: Any, values: Mapping[str, Any], prefix: str
     return section
 
 
+def _is_number(v: Any) -> bool:
+    return not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
+
+
+# plain field types: (accepts, what it must be, canonical form)
+_SCALARS: dict[Any, tuple[Any, str, Any]] = {
+    bool: (lambda v: isinstance(v, bool), "true or false", bool),
+    int: (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer", int),
+    float: (_is_number, "a finite number", float),
+    str: (lambda v: isinstance(v, str), "a string", str),
+}
+
+
 def _coerce(value: Any, tp: Any, key: str) -> Any:
     """Check a plain-data value against a field's type; return it in canonical form."""
     origin = getattr(tp, "__origin__", None)
@@ -293,22 +307,11 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         if value not in choices:
             raise ConfigError(f"config key {key!r}: {value!r} is not one of {', '.join(map(str, choices))}")
         return value
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"config key {key!r} must be true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"config key {key!r} must be an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise ConfigError(f"config key {key!r} must be a finite number, got {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"config key {key!r} must be a string, got {value!r}")
-        return value
+    if tp in _SCALARS:
+        accepts, what, canonical = _SCALARS[tp]
+        if not accepts(value):
+            raise ConfigError(f"config key {key!r} must be {what}, got {value!r}")
+        return canonical(value)
     if origin is tuple:
         if isinstance(value, str):
             value = [value] if value else []
@@ -326,16 +329,23 @@ def check_values(cfg: RunConfig) -> None:
     """Range checks that no type can express."""
     lp, d, a = cfg.loop, cfg.ddpg, cfg.aux
     positive = {
-        "loop.epochs": lp.epochs, "loop.cycles": lp.cycles, "loop.rollout_steps": lp.rollout_steps,
-        "ddpg.batch_size": d.batch_size, "ddpg.replay_size": d.replay_size, "net.width": cfg.net.width,
-        "net.depth": cfg.net.depth, "ddpg.noise_adapt_interval": d.noise_adapt_interval,
+        "loop.epochs": lp.epochs,
+        "loop.cycles": lp.cycles,
+        "loop.rollout_steps": lp.rollout_steps,
+        "ddpg.batch_size": d.batch_size,
+        "ddpg.replay_size": d.replay_size,
+        "net.width": cfg.net.width,
+        "net.depth": cfg.net.depth,
+        "ddpg.noise_adapt_interval": d.noise_adapt_interval,
     }
     for key, v in positive.items():
         if v <= 0:
             raise ConfigError(f"config key {key!r} must be positive, got {v}")
     if lp.train_steps < 0 or lp.eval_every < 0 or (lp.eval_every and lp.eval_episodes < 1):
-        raise ConfigError("config keys 'loop.train_steps', 'loop.eval_every' must be >= 0 and "
-                          "'loop.eval_episodes' >= 1 when evaluating")
+        raise ConfigError(
+            "config keys 'loop.train_steps', 'loop.eval_every' must be >= 0 and "
+            "'loop.eval_episodes' >= 1 when evaluating"
+        )
     if not 0 <= lp.warmup_cycles < lp.cycles * lp.epochs:
         raise ConfigError("config key 'loop.warmup_cycles' must leave at least one training cycle")
     if not 1 <= a.pair_min <= a.pair_max:

@@ -27,8 +27,9 @@ def uniform(fan_in: int, fan_out: int, lim: float, gens: list[torch.Generator]) 
     return torch.stack([(torch.rand(fan_in, fan_out, generator=g) * 2 - 1) * lim for g in gens])
 
 
-def dense_block(p: Params, name: str, fan_in: int, width: int, gens: list[torch.Generator],
-                layer_norm: bool) -> None:
+def dense_block(
+    p: Params, name: str, fan_in: int, width: int, gens: list[torch.Generator], layer_norm: bool
+) -> None:
     """Adds the parameters of Dense(width) -> LayerNorm -> ReLU under ``name``.
 
     Vectors are stored (S, 1, width), ready to broadcast over the batch: no unsqueeze (and no

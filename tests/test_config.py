@@ -208,10 +208,13 @@ def test_duplicate_loss_refused() -> None:
 
 
 def test_aliases_canonicalised() -> None:
-    cfg = make_config(overrides={
-        "aux.losses": ["causality", "temporal_coherence"], "norm.name": "cont_norm",
-        "aux.weights": {"causality": 2.0},
-    })
+    cfg = make_config(
+        overrides={
+            "aux.losses": ["causality", "temporal_coherence"],
+            "norm.name": "cont_norm",
+            "aux.weights": {"causality": 2.0},
+        }
+    )
     assert cfg.aux.losses == ("caus", "tc")
     assert cfg.norm.name == "continuous"
     assert cfg.aux.weights == {"caus": 2.0}
@@ -240,8 +243,14 @@ def test_seed_changes_hash_but_not_without_seed() -> None:
 
 def test_any_field_changes_hash() -> None:
     base = make_config().config_hash()
-    for key, value in {"ddpg.gamma": 0.98, "net.width": 32, "norm.name": "none", "env.id": "Ant-v5",
-                       "fidelity.adam_tf_epsilon": True, "aux.lam": 5.0}.items():
+    for key, value in {
+        "ddpg.gamma": 0.98,
+        "net.width": 32,
+        "norm.name": "none",
+        "env.id": "Ant-v5",
+        "fidelity.adam_tf_epsilon": True,
+        "aux.lam": 5.0,
+    }.items():
         assert make_config(overrides={key: value}).config_hash() != base, key
     assert make_config().config_hash() == base
 
@@ -256,10 +265,18 @@ def test_hash_is_sha256_of_canonical_json() -> None:
 
 
 def test_canonical_json_round_trip() -> None:
-    cfg = make_config(profile="code", budget="quick", overrides={
-        "aux.losses": ["tc", "caus", "predict"], "aux.weights": {"tc": 0.5}, "seed": 7,
-        "env.kwargs": {"use_contact_forces": True}, "norm.name": "clip", "norm.clip_mode": "global",
-    })
+    cfg = make_config(
+        profile="code",
+        budget="quick",
+        overrides={
+            "aux.losses": ["tc", "caus", "predict"],
+            "aux.weights": {"tc": 0.5},
+            "seed": 7,
+            "env.kwargs": {"use_contact_forces": True},
+            "norm.name": "clip",
+            "norm.clip_mode": "global",
+        },
+    )
     back = from_dict(json.loads(cfg.canonical_json()))
     assert isinstance(back, RunConfig)
     assert back == cfg
@@ -286,8 +303,16 @@ def test_config_keys_cover_sections() -> None:
 
 @pytest.mark.parametrize(
     "key",
-    ["loop.epochs", "loop.cycles", "loop.rollout_steps", "ddpg.batch_size", "ddpg.replay_size",
-     "net.width", "net.depth", "ddpg.noise_adapt_interval"],
+    [
+        "loop.epochs",
+        "loop.cycles",
+        "loop.rollout_steps",
+        "ddpg.batch_size",
+        "ddpg.replay_size",
+        "net.width",
+        "net.depth",
+        "ddpg.noise_adapt_interval",
+    ],
 )
 @pytest.mark.parametrize("value", [0, -1])
 def test_check_values_rejects_non_positive_sizes(key: str, value: int) -> None:

@@ -10,16 +10,48 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "roboaux_lab"
 # part -> prefixes its modules may not import at module level
 FORBIDDEN: dict[str, tuple[str, ...]] = {
-    "losses": ("gymnasium", "roboaux_lab.agent", "roboaux_lab.train", "roboaux_lab.db", "roboaux_lab.runner",
-               "roboaux_lab.studies", "roboaux_lab.reports"),
-    "agent": ("roboaux_lab.train", "roboaux_lab.db", "roboaux_lab.runner", "roboaux_lab.studies",
-              "roboaux_lab.reports"),
+    "losses": (
+        "gymnasium",
+        "roboaux_lab.agent",
+        "roboaux_lab.train",
+        "roboaux_lab.db",
+        "roboaux_lab.runner",
+        "roboaux_lab.studies",
+        "roboaux_lab.reports",
+    ),
+    "agent": (
+        "roboaux_lab.train",
+        "roboaux_lab.db",
+        "roboaux_lab.runner",
+        "roboaux_lab.studies",
+        "roboaux_lab.reports",
+    ),
     # the trainer writes through the MetricSink protocol and knows no store or runner
-    "train": ("roboaux_lab.db", "roboaux_lab.runner", "roboaux_lab.studies", "roboaux_lab.reports", "sqlalchemy"),
-    "db": ("torch", "gymnasium", "roboaux_lab.agent", "roboaux_lab.losses", "roboaux_lab.train",
-           "roboaux_lab.runner", "roboaux_lab.studies", "roboaux_lab.reports"),
+    "train": (
+        "roboaux_lab.db",
+        "roboaux_lab.runner",
+        "roboaux_lab.studies",
+        "roboaux_lab.reports",
+        "sqlalchemy",
+    ),
+    "db": (
+        "torch",
+        "gymnasium",
+        "roboaux_lab.agent",
+        "roboaux_lab.losses",
+        "roboaux_lab.train",
+        "roboaux_lab.runner",
+        "roboaux_lab.studies",
+        "roboaux_lab.reports",
+    ),
     # reports read the store with pandas and never import torch
-    "reports": ("torch", "roboaux_lab.agent", "roboaux_lab.losses", "roboaux_lab.train", "roboaux_lab.runner"),
+    "reports": (
+        "torch",
+        "roboaux_lab.agent",
+        "roboaux_lab.losses",
+        "roboaux_lab.train",
+        "roboaux_lab.runner",
+    ),
 }
 STDLIB_ONLY = ("config.py", "registry.py")
 
@@ -42,16 +74,22 @@ def _files(part: str) -> list[Path]:
 
 @pytest.mark.parametrize("part", sorted(FORBIDDEN))
 def test_part_imports_only_what_it_may(part: str) -> None:
-    bad = [(str(f.relative_to(PKG)), m) for f in _files(part) for m in sorted(module_imports(f))
-           if m.startswith(FORBIDDEN[part])]
+    bad = [
+        (str(f.relative_to(PKG)), m)
+        for f in _files(part)
+        for m in sorted(module_imports(f))
+        if m.startswith(FORBIDDEN[part])
+    ]
     assert not bad
 
 
 @pytest.mark.parametrize("name", STDLIB_ONLY)
 def test_config_and_registry_are_stdlib_only(name: str) -> None:
     imports = module_imports(PKG / name)
-    assert all(m.split(".")[0] in {"__future__", "collections", "dataclasses", "hashlib", "json", "math",
-                                   "typing"} for m in imports), imports
+    assert all(
+        m.split(".")[0] in {"__future__", "collections", "dataclasses", "hashlib", "json", "math", "typing"}
+        for m in imports
+    ), imports
 
 
 def test_the_trainer_is_really_checked() -> None:

@@ -34,9 +34,21 @@ class StackedAdam:
             eps = eps / math.sqrt(1 - BETAS[1] ** float(self.t))
         with torch.no_grad():
             for i, (buf, lr) in enumerate(zip(self.buffers, self.lrs, strict=True)):
-                torch._fused_adam_([buf], [grads[i]], [self.m[i]], [self.v[i]], [], [self.t], lr=lr,
-                                   beta1=BETAS[0], beta2=BETAS[1], weight_decay=0.0, eps=eps,
-                                   amsgrad=False, maximize=False)
+                torch._fused_adam_(
+                    [buf],
+                    [grads[i]],
+                    [self.m[i]],
+                    [self.v[i]],
+                    [],
+                    [self.t],
+                    lr=lr,
+                    beta1=BETAS[0],
+                    beta2=BETAS[1],
+                    weight_decay=0.0,
+                    eps=eps,
+                    amsgrad=False,
+                    maximize=False,
+                )
 
     def member_state(self, s: int) -> dict[str, Any]:
         return {"m": [x[s].clone() for x in self.m], "v": [x[s].clone() for x in self.v], "t": float(self.t)}

@@ -113,7 +113,8 @@ class PackAgent:
         self.pairs = bool(self.needs & {"zk", "zk1"})
         # predict alone never reached g in the released code (spec 7.3)
         self.aux_trains_repr = any(lo.trains_representation for lo in self.losses.values()) or (
-            not cfg.fidelity.legacy_predict_head_only)
+            not cfg.fidelity.legacy_predict_head_only
+        )
         self._l2 = self._l2_coefficients()
         self._build_optimisers()
 
@@ -141,9 +142,12 @@ class PackAgent:
         d, fid, joint = self.cfg.ddpg, self.cfg.fidelity, self.cfg.aux.update == "joint"
         self.actor_sets = self.actor_net.parts + (self._owner_heads("actor") if joint else [])
         self.critic_sets = self.critic_net.parts + (self._owner_heads("critic") if joint else [])
-        self.main_opt = StackedAdam([(f.flat, d.actor_lr) for f in self.actor_sets]
-                                    + [(f.flat, d.critic_lr) for f in self.critic_sets],
-                                    d.adam_eps, fid.adam_tf_epsilon)
+        self.main_opt = StackedAdam(
+            [(f.flat, d.actor_lr) for f in self.actor_sets]
+            + [(f.flat, d.critic_lr) for f in self.critic_sets],
+            d.adam_eps,
+            fid.adam_tf_epsilon,
+        )
         lr = {"actor": d.actor_lr, "critic": d.actor_lr if fid.legacy_aux_lr_actor else d.critic_lr}
         groups: list[tuple[FlatParams, float]] = []
         if not joint:
@@ -151,8 +155,11 @@ class PackAgent:
                 sets = [self._owner_net(owner).repr] if self.aux_trains_repr else []
                 groups += [(f, lr[owner]) for f in sets + self._owner_heads(owner)]
         self.aux_sets = [f for f, _ in groups]
-        self.aux_opt = (StackedAdam([(f.flat, lr_) for f, lr_ in groups], d.adam_eps, fid.adam_tf_epsilon)
-                        if groups else None)
+        self.aux_opt = (
+            StackedAdam([(f.flat, lr_) for f, lr_ in groups], d.adam_eps, fid.adam_tf_epsilon)
+            if groups
+            else None
+        )
 
     # --- the update ---------------------------------------------------------------------------
 
@@ -165,14 +172,22 @@ class PackAgent:
         member axis (actor members, then critic members), so each op runs once for all."""
         n = len(owners)
         p = _cat_params([self.owner_params(o) for o in owners], repr_keys(self.critic))
-        parts = [b.obs0] + [t for need, t in (("z1", b.obs1), ("zk", b.obsk), ("zk1", b.obsk1))
-                            if need in self.needs and t is not None]
+        parts = [b.obs0] + [
+            t
+            for need, t in (("z1", b.obs1), ("zk", b.obsk), ("zk1", b.obsk1))
+            if need in self.needs and t is not None
+        ]
         x = torch.cat(parts, 1) if len(parts) > 1 else parts[0]
         z = representation(p, x.repeat(n, 1, 1) if n > 1 else x)
         if not self.aux_trains_repr:
             z = z.detach()
-        zs = dict(zip(["z0"] + [k for k in ("z1", "zk", "zk1") if k in self.needs],
-                      z.split(b.obs0.shape[1], 1), strict=True))
+        zs = dict(
+            zip(
+                ["z0"] + [k for k in ("z1", "zk", "zk1") if k in self.needs],
+                z.split(b.obs0.shape[1], 1),
+                strict=True,
+            )
+        )
         rep = (lambda t: t.repeat(n, *([1] * (t.dim() - 1)))) if n > 1 else (lambda t: t)
         data = [rep(t) for t in (b.act, b.actk, b.rew, b.rewk)]
         mask, obs1 = (rep(b.mask) if b.mask is not None else None), rep(b.obs1)
@@ -227,8 +242,13 @@ class PackAgent:
         g_a, flat_a = self._grads(actor_loss, self.actor_sets)
         self.main_opt.step(flat_a + flat_c)  # the optimiser's order: actor sets, then critic
         if record:
-            stats.update({"train/loss_critic": critic_raw.detach(), "train/loss_actor": actor_raw.detach(),
-                          "train/q_mean": q.detach().mean(-1)})
+            stats.update(
+                {
+                    "train/loss_critic": critic_raw.detach(),
+                    "train/loss_actor": actor_raw.detach(),
+                    "train/q_mean": q.detach().mean(-1),
+                }
+            )
             stats.update(_grad_stats("grads/critic", flat_c, self.critic_sets))
             stats.update(_grad_stats("grads/actor", flat_a, self.actor_sets))
             stats.update({f"aux/{k}": v.detach() for k, v in joint_raw.items()})
@@ -239,12 +259,18 @@ class PackAgent:
         stats["finite"] = torch.isfinite(critic_raw) & torch.isfinite(actor_raw)
         return stats
 
-    def _aux_step(self, b: TrainBatch, record: bool, diagnose: bool, g_a: list[Tensor],
-                  g_c: list[Tensor]) -> dict[str, Tensor]:
+    def _aux_step(
+        self, b: TrainBatch, record: bool, diagnose: bool, g_a: list[Tensor], g_c: list[Tensor]
+    ) -> dict[str, Tensor]:
         assert self.aux_opt is not None
         raw = self.aux_terms_of(self.owners, b)
-        total = sum((combine_aux({k: v for k, v in raw.items() if k.startswith(o + "/")}, self.norm, self.cfg)
-                     for o in self.owners), torch.zeros(()))
+        total = sum(
+            (
+                combine_aux({k: v for k, v in raw.items() if k.startswith(o + "/")}, self.norm, self.cfg)
+                for o in self.owners
+            ),
+            torch.zeros(()),
+        )
         stats: dict[str, Tensor] = {}
         if diagnose:
             stats.update(self._diagnose(raw, g_a, g_c))
@@ -259,8 +285,10 @@ class PackAgent:
         """Per aux term: the L2 norm of its gradient on its owner's g and the cosine with the RL
         gradient there (the thesis' open question of why joint losses fail)."""
         out: dict[str, Tensor] = {}
-        rl = {"actor": dict(zip(_views(self.actor_sets), g_a, strict=True)),
-              "critic": dict(zip(_views(self.critic_sets), g_c, strict=True))}
+        rl = {
+            "actor": dict(zip(_views(self.actor_sets), g_a, strict=True)),
+            "critic": dict(zip(_views(self.critic_sets), g_c, strict=True)),
+        }
         for key, value in raw.items():
             owner: Owner = "actor" if key.startswith("actor/") else "critic"
             params = [self.owner_params(owner)[k] for k in repr_keys(self.owner_params(owner))]
@@ -280,7 +308,9 @@ class PackAgent:
         laid out as the sets' flat buffers."""
         views = _views(sets)
         raw = torch.autograd.grad(loss.sum(), views, allow_unused=True)
-        grads = self.norm.grads([torch.zeros_like(v) if g is None else g for v, g in zip(views, raw, strict=True)])
+        grads = self.norm.grads(
+            [torch.zeros_like(v) if g is None else g for v, g in zip(views, raw, strict=True)]
+        )
         flats, i = [], 0
         for f in sets:
             n = len(f.params)
@@ -292,12 +322,16 @@ class PackAgent:
 
     def member_state(self, s: int) -> dict[str, Any]:
         """Everything of member s, sliced out of the stacked tensors."""
+
         def sl(p: Params) -> dict[str, Tensor]:
             return {k: v.detach()[s].clone() for k, v in p.items()}
 
         return {
-            "actor": sl(self.actor), "critic": sl(self.critic), "actor_t": sl(self.actor_t),
-            "critic_t": sl(self.critic_t), "heads": {k: sl(h) for k, h in self.heads.items()},
+            "actor": sl(self.actor),
+            "critic": sl(self.critic),
+            "actor_t": sl(self.actor_t),
+            "critic_t": sl(self.critic_t),
+            "heads": {k: sl(h) for k, h in self.heads.items()},
             "main_opt": self.main_opt.member_state(s),
             "aux_opt": self.aux_opt.member_state(s) if self.aux_opt else None,
             "norm": _slice_tree(self.norm.state_dict(), s),

@@ -42,8 +42,9 @@ class PackParamNoise:
     def adapt(self, p: Params, obs: Tensor, gens: list[torch.Generator], active: np.ndarray) -> np.ndarray:
         """One adaptation on normalised obs (S, B, D); returns the distances d (S,)."""
         noises = [self.draw(p, s, g) for s, g in enumerate(gens)]
-        adaptive = {k: v + torch.stack([n[k] for n in noises]) if is_perturbable(k) else v
-                    for k, v in p.items()}
+        adaptive = {
+            k: v + torch.stack([n[k] for n in noises]) if is_perturbable(k) else v for k, v in p.items()
+        }
         d = (actor(p, obs) - actor(adaptive, obs)).square().mean((1, 2)).sqrt().numpy().astype(np.float64)
         grow = np.where(d > self.desired, 1.0 / self.coef, self.coef)
         self.sigma = np.where(active, self.sigma * grow, self.sigma)

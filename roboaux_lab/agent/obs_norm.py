@@ -33,8 +33,10 @@ class PackObsNorm:
     def normaliser(self) -> tuple[Tensor, Tensor]:
         """(mean, 1/std) as float32 (S, 1, D) tensors for the batched forward passes."""
         mean, std = self.mean_std()
-        return (torch.from_numpy(mean.astype(np.float32)).unsqueeze(1),
-                torch.from_numpy((1.0 / std).astype(np.float32)).unsqueeze(1))
+        return (
+            torch.from_numpy(mean.astype(np.float32)).unsqueeze(1),
+            torch.from_numpy((1.0 / std).astype(np.float32)).unsqueeze(1),
+        )
 
     def state_dict(self, s: int) -> dict[str, Any]:
         return {"sum": self.sum[s].copy(), "sumsq": self.sumsq[s].copy(), "count": self.count[s].copy()}

@@ -49,8 +49,17 @@ class PackReplay:
     def size(self, s: int) -> int:
         return int(min(self.count[s], self.capacity))
 
-    def add(self, s: int, obs: np.ndarray, act: np.ndarray, rew: float, next_obs: np.ndarray,
-            terminated: bool, truncated: bool, episode: int) -> None:
+    def add(
+        self,
+        s: int,
+        obs: np.ndarray,
+        act: np.ndarray,
+        rew: float,
+        next_obs: np.ndarray,
+        terminated: bool,
+        truncated: bool,
+        episode: int,
+    ) -> None:
         i = int(self.count[s] % self.capacity)
         self.obs[s, i], self.act[s, i], self.rew[s, i] = obs, act, rew
         self.term[s, i], self.trunc[s, i], self.episode[s, i] = terminated, truncated, episode
@@ -67,8 +76,16 @@ class PackReplay:
         start = self.count[s] - self.size(s)
         return (start + logical) % self.capacity
 
-    def sample(self, rngs: list[np.random.Generator], batch: int, pair_min: int, pair_max: int, *,
-               legacy_range: bool, cross_episodes: bool) -> Sample:
+    def sample(
+        self,
+        rngs: list[np.random.Generator],
+        batch: int,
+        pair_min: int,
+        pair_max: int,
+        *,
+        legacy_range: bool,
+        cross_episodes: bool,
+    ) -> Sample:
         """j uniform over stored transitions (the newest excluded: its s_{t+1} is not stored
         yet), k = j + U{pair_min..pair_max}; a pair is valid when k is stored too and, unless
         ``cross_episodes``, in j's episode. ``legacy_range``: the code's sampletwice,
@@ -94,8 +111,12 @@ class PackReplay:
 
     def sample_plain(self, rngs: list[np.random.Generator], batch: int) -> np.ndarray:
         """Physical indices (S, B) of a uniform batch (the noise adaptation's memory.sample)."""
-        return np.stack([self._physical(s, rng.integers(0, max(self.size(s) - 1, 1), size=batch))
-                         for s, rng in enumerate(rngs)])
+        return np.stack(
+            [
+                self._physical(s, rng.integers(0, max(self.size(s) - 1, 1), size=batch))
+                for s, rng in enumerate(rngs)
+            ]
+        )
 
     def next_obs(self, idx: np.ndarray) -> np.ndarray:
         """s_{t+1} for physical indices (S, B) -> (S, B, D)."""

@@ -53,8 +53,14 @@ def temporal_coherence(z0: Tensor, z1: Tensor, a: Tensor, lam: float = 10.0) -> 
 
 
 def proportionality(
-    z0_j: Tensor, z1_j: Tensor, a_j: Tensor, z0_k: Tensor, z1_k: Tensor, a_k: Tensor,
-    lam: float = 10.0, mask: Tensor | None = None,
+    z0_j: Tensor,
+    z1_j: Tensor,
+    a_j: Tensor,
+    z0_k: Tensor,
+    z1_k: Tensor,
+    a_k: Tensor,
+    lam: float = 10.0,
+    mask: Tensor | None = None,
 ) -> Tensor:
     """L_prop = mean_b[ (m(dz_k) - m(dz_j))^2 * sim(a_k - a_j) ].
 
@@ -66,8 +72,14 @@ def proportionality(
 
 
 def causality(
-    z_j: Tensor, a_j: Tensor, r_j: Tensor, z_k: Tensor, a_k: Tensor, r_k: Tensor,
-    lam: float = 10.0, mask: Tensor | None = None,
+    z_j: Tensor,
+    a_j: Tensor,
+    r_j: Tensor,
+    z_k: Tensor,
+    a_k: Tensor,
+    r_k: Tensor,
+    lam: float = 10.0,
+    mask: Tensor | None = None,
 ) -> Tensor:
     """L_caus = mean_b[ sim(z_k - z_j) * sim(a_k - a_j) * (r_k - r_j)^2 ].
 
@@ -79,8 +91,14 @@ def causality(
 
 
 def repeatability(
-    z0_j: Tensor, z1_j: Tensor, a_j: Tensor, z0_k: Tensor, z1_k: Tensor, a_k: Tensor,
-    lam: float = 10.0, mask: Tensor | None = None,
+    z0_j: Tensor,
+    z1_j: Tensor,
+    a_j: Tensor,
+    z0_k: Tensor,
+    z1_k: Tensor,
+    a_k: Tensor,
+    lam: float = 10.0,
+    mask: Tensor | None = None,
 ) -> Tensor:
     """L_rep = mean_b[ m(dz_k - dz_j) * sim(z_k - z_j) * sim(a_k - a_j) ].
 

@@ -79,7 +79,10 @@ def _append_replay(folder: Path, replay: PackReplay, s: int, saved: dict[str, in
     """
     folder.mkdir(parents=True, exist_ok=True)
     out = {}
-    for kind, names, count_attr in (("", _TRANSITION_FIELDS, "count"), ("final_", ("final_obs",), "final_count")):
+    for kind, names, count_attr in (
+        ("", _TRANSITION_FIELDS, "count"),
+        ("final_", ("final_obs",), "final_count"),
+    ):
         lo, hi = saved[count_attr], int(getattr(replay, count_attr)[s])
         rows = saved.get(f"{kind}rows", lo)
         if hi - lo > replay.capacity:
@@ -104,10 +107,22 @@ def load_replay(workdir: Path, replay: PackReplay, s: int, saved: dict[str, int]
     """Refill member s's ring from its files, trusting only the rows the checkpoint counted."""
     folder = workdir / "replay"
     for name in _TRANSITION_FIELDS:
-        _load_rows(folder / f"{name}.bin", getattr(replay, name), s, saved["count"],
-                   saved.get("rows", saved["count"]), replay.capacity)
-    _load_rows(folder / "final_obs.bin", replay.final_obs, s, saved["final_count"],
-               saved.get("final_rows", saved["final_count"]), replay.capacity)
+        _load_rows(
+            folder / f"{name}.bin",
+            getattr(replay, name),
+            s,
+            saved["count"],
+            saved.get("rows", saved["count"]),
+            replay.capacity,
+        )
+    _load_rows(
+        folder / "final_obs.bin",
+        replay.final_obs,
+        s,
+        saved["final_count"],
+        saved.get("final_rows", saved["final_count"]),
+        replay.capacity,
+    )
     replay.count[s], replay.final_count[s] = saved["count"], saved["final_count"]
 
 
@@ -116,8 +131,9 @@ def _load_rows(path: Path, target: np.ndarray, s: int, count: int, rows: int, ca
     row_bytes = target[s, 0].nbytes
     size = path.stat().st_size if path.exists() else 0
     if size < rows * row_bytes:
-        raise CheckpointError(f"replay file {path} holds {size // max(row_bytes, 1)} rows, "
-                              f"the checkpoint needs {rows}")
+        raise CheckpointError(
+            f"replay file {path} holds {size // max(row_bytes, 1)} rows, the checkpoint needs {rows}"
+        )
     if size > rows * row_bytes:
         with path.open("r+b") as fh:  # rows of an epoch that crashed before its checkpoint
             fh.truncate(rows * row_bytes)

@@ -137,7 +137,9 @@ class PackTrainer:
             if self.cycles_done <= lp.warmup_cycles:
                 continue
             last = c == lp.cycles - 1
-            acc = _Acc(len(self.members))  # train/*, aux/*, grads/*: means over the epoch's last cycle, as coded
+            acc = _Acc(
+                len(self.members)
+            )  # train/*, aux/*, grads/*: means over the epoch's last cycle, as coded
             updates += self._train_cycle(acc, grads=last, diagnose=last and lp.diag_every_epoch)
             self._check_divergence(acc, epoch, diverged)
         duration = time.perf_counter() - t0
@@ -174,8 +176,9 @@ class PackTrainer:
             a = actor(self.pert, torch.from_numpy(x).unsqueeze(1)).squeeze(1)
         return np.clip(a.numpy(), -1.0, 1.0)
 
-    def _rollout(self, ep_returns: list[list[float]], ep_lengths: list[list[int]],
-                 actions: list[list[np.ndarray]]) -> None:
+    def _rollout(
+        self, ep_returns: list[list[float]], ep_lengths: list[list[int]], actions: list[list[np.ndarray]]
+    ) -> None:
         for _ in range(self.cfg.loop.rollout_steps):
             acts = self._act()
             for s, m in enumerate(self.members):
@@ -207,22 +210,33 @@ class PackTrainer:
 
     def _batch(self, batch_size: int) -> TrainBatch:
         cfg, rp = self.cfg, self.replay
-        sample = rp.sample(self.rngs, batch_size, cfg.aux.pair_min, cfg.aux.pair_max,
-                           legacy_range=cfg.fidelity.legacy_pair_range,
-                           cross_episodes=cfg.fidelity.pairs_cross_episodes)
+        sample = rp.sample(
+            self.rngs,
+            batch_size,
+            cfg.aux.pair_min,
+            cfg.aux.pair_max,
+            legacy_range=cfg.fidelity.legacy_pair_range,
+            cross_episodes=cfg.fidelity.pairs_cross_episodes,
+        )
         rows = np.arange(len(self.members))[:, None]
         j, k = sample.j, sample.k
         parts = [rp.obs[rows, j], rp.next_obs(j)]
         if self.agent.pairs:
             parts += [rp.obs[rows, k], rp.next_obs(k)]
-        x = normalise(torch.from_numpy(np.concatenate(parts, 1)), self._mean, self._inv_std, cfg.ddpg.obs_clip)
+        x = normalise(
+            torch.from_numpy(np.concatenate(parts, 1)), self._mean, self._inv_std, cfg.ddpg.obs_clip
+        )
         xs = x.split(batch_size, 1)
         done = done_flags(rp.term[rows, j], rp.trunc[rows, j], cfg.fidelity.timeout_is_terminal)
         return TrainBatch(
-            obs0=xs[0], obs1=xs[1], obsk=xs[2] if self.agent.pairs else None,
+            obs0=xs[0],
+            obs1=xs[1],
+            obsk=xs[2] if self.agent.pairs else None,
             obsk1=xs[3] if self.agent.pairs else None,
-            act=torch.from_numpy(rp.act[rows, j]), actk=torch.from_numpy(rp.act[rows, k]),
-            rew=torch.from_numpy(rp.rew[rows, j]), rewk=torch.from_numpy(rp.rew[rows, k]),
+            act=torch.from_numpy(rp.act[rows, j]),
+            actk=torch.from_numpy(rp.act[rows, k]),
+            rew=torch.from_numpy(rp.rew[rows, j]),
+            rewk=torch.from_numpy(rp.rew[rows, k]),
             done=torch.from_numpy(done.astype(np.float32)),
             mask=torch.from_numpy(sample.mask) if self.agent.pairs else None,
         )
@@ -238,12 +252,17 @@ class PackTrainer:
         for i in range(n):
             if self.train_steps % cfg.ddpg.noise_adapt_interval == 0:
                 idx = self.replay.sample_plain(self.rngs, cfg.ddpg.batch_size)
-                obs = normalise(torch.from_numpy(self.replay.obs[np.arange(len(self.members))[:, None], idx]),
-                                self._mean, self._inv_std, cfg.ddpg.obs_clip)
+                obs = normalise(
+                    torch.from_numpy(self.replay.obs[np.arange(len(self.members))[:, None], idx]),
+                    self._mean,
+                    self._inv_std,
+                    cfg.ddpg.obs_clip,
+                )
                 with torch.no_grad():
                     acc.add_noise(self.noise.adapt(self.agent.actor, obs, self.gens, active))
-            stats = self.agent.update(self._batch(cfg.ddpg.batch_size), record=grads,
-                                      diagnose=diagnose and i == n - 1)
+            stats = self.agent.update(
+                self._batch(cfg.ddpg.batch_size), record=grads, diagnose=diagnose and i == n - 1
+            )
             acc.add(stats)
             self.train_steps += 1
         return n
@@ -290,8 +309,16 @@ class PackTrainer:
             done = bool(term or trunc)
         return ret, n
 
-    def _metrics(self, s: int, acc: _Acc, rets: list[float], lens: list[int], actions: list[np.ndarray],
-                 duration: float, updates: int) -> dict[str, float]:
+    def _metrics(
+        self,
+        s: int,
+        acc: _Acc,
+        rets: list[float],
+        lens: list[int],
+        actions: list[np.ndarray],
+        duration: float,
+        updates: int,
+    ) -> dict[str, float]:
         m = self.members[s]
         nan = math.nan
         acts = np.stack(actions) if actions else np.zeros((1, self.act_dim))
@@ -319,7 +346,9 @@ class PackTrainer:
         m = self.members[s]
         return {
             "config": self.cfgs[s].canonical_json(),
-            "epoch": self.epoch, "cycles_done": self.cycles_done, "train_steps": self.train_steps,
+            "epoch": self.epoch,
+            "cycles_done": self.cycles_done,
+            "train_steps": self.train_steps,
             "calibrated": self.calibrated,
             "agent": self.agent.member_state(s),
             "pert": {k: v[s].clone() for k, v in self.pert.items()},
@@ -396,7 +425,11 @@ class _Acc:
         return out
 
 
-def train_pack(cfgs: list[RunConfig], sink: MetricSink, workdirs: list[Path] | None = None,
-               should_stop: Callable[[], bool] | None = None) -> PackResult:
+def train_pack(
+    cfgs: list[RunConfig],
+    sink: MetricSink,
+    workdirs: list[Path] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> PackResult:
     """Train (or resume, where every workdir holds a checkpoint) a pack of members."""
     return PackTrainer(cfgs, sink, workdirs).run(should_stop)

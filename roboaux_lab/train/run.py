@@ -28,11 +28,17 @@ class ProgressSink:
 
     def log_epoch(self, member: int, epoch: int, metrics: Mapping[str, float]) -> None:
         self.inner.log_epoch(member, epoch, metrics)
-        ret, sps = metrics.get("rollout/return_history", float("nan")), metrics.get("perf/env_steps_per_s", 0.0)
-        self.progress.update(self.tasks[member], completed=epoch, info=f"return {ret:9.1f}  {sps:6.0f} steps/s")
+        ret, sps = (
+            metrics.get("rollout/return_history", float("nan")),
+            metrics.get("perf/env_steps_per_s", 0.0),
+        )
+        self.progress.update(
+            self.tasks[member], completed=epoch, info=f"return {ret:9.1f}  {sps:6.0f} steps/s"
+        )
 
-    def log_episodes(self, member: int, epoch: int, kind: str, returns: Sequence[float],
-                     lengths: Sequence[int]) -> None:
+    def log_episodes(
+        self, member: int, epoch: int, kind: str, returns: Sequence[float], lengths: Sequence[int]
+    ) -> None:
         self.inner.log_episodes(member, epoch, kind, returns, lengths)
 
     def member_ended(self, member: int, state: MemberState, epoch: int, reason: str | None) -> None:
@@ -53,8 +59,9 @@ class _FanOut:
     def log_epoch(self, member: int, epoch: int, metrics: Mapping[str, float]) -> None:
         self.sinks[member].log_epoch(0, epoch, metrics)
 
-    def log_episodes(self, member: int, epoch: int, kind: str, returns: Sequence[float],
-                     lengths: Sequence[int]) -> None:
+    def log_episodes(
+        self, member: int, epoch: int, kind: str, returns: Sequence[float], lengths: Sequence[int]
+    ) -> None:
         self.sinks[member].log_episodes(0, epoch, kind, returns, lengths)
 
     def member_ended(self, member: int, state: MemberState, epoch: int, reason: str | None) -> None:
@@ -64,34 +71,59 @@ class _FanOut:
         self.sinks[member].checkpointed(0, epoch, path)
 
 
-def train_command(*, seeds: list[int], budget: str, epochs: int | None, profile: str,
-                  overrides: dict[str, Any], out: Path | None, runs_dir: Path, fresh: bool,
-                  console: Console) -> None:
-    cfgs = [make_config(profile=profile, budget=budget, epochs=epochs, overrides={**overrides, "seed": s})
-            for s in seeds]
+def train_command(
+    *,
+    seeds: list[int],
+    budget: str,
+    epochs: int | None,
+    profile: str,
+    overrides: dict[str, Any],
+    out: Path | None,
+    runs_dir: Path,
+    fresh: bool,
+    console: Console,
+) -> None:
+    cfgs = [
+        make_config(profile=profile, budget=budget, epochs=epochs, overrides={**overrides, "seed": s})
+        for s in seeds
+    ]
     dirs = [job_dir(runs_dir, c) for c in cfgs]
     if fresh:
         for d in dirs:
             shutil.rmtree(d, ignore_errors=True)
     if out is not None and len(cfgs) > 1:
-        sinks: list[MetricSink] = [JsonlSink(out.with_name(f"{out.stem}-seed{c.seed}{out.suffix}")) for c in cfgs]
+        sinks: list[MetricSink] = [
+            JsonlSink(out.with_name(f"{out.stem}-seed{c.seed}{out.suffix}")) for c in cfgs
+        ]
     elif out is not None:
         sinks = [JsonlSink(out)]
     else:
         sinks = [JsonlSink(d / "metrics.jsonl") for d in dirs]
     trainer = PackTrainer(cfgs, _FanOut(sinks), dirs)  # bad env ids and checkpoints fail here
     cfg = cfgs[0]
-    console.print(f"[bold]{cfg.env.id}[/] aux={','.join(cfg.aux.losses) or 'none'} apply={cfg.aux.apply_to} "
-                  f"norm={cfg.norm.name} profile={profile} budget={budget} epochs={cfg.loop.epochs} "
-                  f"seeds={seeds}")
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("epochs"),
-               TextColumn("{task.fields[info]}"), TimeRemainingColumn())
+    console.print(
+        f"[bold]{cfg.env.id}[/] aux={','.join(cfg.aux.losses) or 'none'} apply={cfg.aux.apply_to} "
+        f"norm={cfg.norm.name} profile={profile} budget={budget} epochs={cfg.loop.epochs} "
+        f"seeds={seeds}"
+    )
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("epochs"),
+        TextColumn("{task.fields[info]}"),
+        TimeRemainingColumn(),
+    )
     with Progress(*columns, console=console, transient=False) as progress:
-        tasks = [progress.add_task(f"seed {c.seed}", total=c.loop.epochs, completed=trainer.epoch, info="")
-                 for c in cfgs]
+        tasks = [
+            progress.add_task(f"seed {c.seed}", total=c.loop.epochs, completed=trainer.epoch, info="")
+            for c in cfgs
+        ]
         trainer.sink = ProgressSink(trainer.sink, progress, tasks)
         result = trainer.run()
     for c, d, state, sink in zip(cfgs, dirs, result.states, sinks, strict=True):
         where = sink.path if isinstance(sink, JsonlSink) else d
-        console.print(f"seed {c.seed}: [bold]{state}[/] after {result.last_epoch[0]} epochs; "
-                      f"metrics in {where}, checkpoint in {d}")
+        console.print(
+            f"seed {c.seed}: [bold]{state}[/] after {result.last_epoch[0]} epochs; "
+            f"metrics in {where}, checkpoint in {d}"
+        )

@@ -84,8 +84,16 @@ class JsonlSink:
         self, member: int, epoch: int, kind: str, returns: Sequence[float], lengths: Sequence[int]
     ) -> None:
         rets = [_json_float(float(r)) for r in returns]
-        self._write({"type": "episodes", "member": member, "epoch": epoch, "kind": kind,
-                     "returns": rets, "lengths": list(lengths)})
+        self._write(
+            {
+                "type": "episodes",
+                "member": member,
+                "epoch": epoch,
+                "kind": kind,
+                "returns": rets,
+                "lengths": list(lengths),
+            }
+        )
 
     def member_ended(self, member: int, state: MemberState, epoch: int, reason: str | None) -> None:
         self._write({"type": "ended", "member": member, "state": state, "epoch": epoch, "reason": reason})

@@ -21,9 +21,18 @@ def batch(members: int = 1, seed: int = 0, done: float = 0.0) -> TrainBatch:
     def r(*shape: int) -> Tensor:
         return torch.randn(*shape, generator=g)
 
-    return TrainBatch(r(members, B, OBS), r(members, B, OBS), r(members, B, OBS), r(members, B, OBS),
-                      r(members, B, ACT).tanh(), r(members, B, ACT).tanh(), r(members, B), r(members, B),
-                      torch.full((members, B), done), torch.ones(members, B, dtype=torch.bool))
+    return TrainBatch(
+        r(members, B, OBS),
+        r(members, B, OBS),
+        r(members, B, OBS),
+        r(members, B, OBS),
+        r(members, B, ACT).tanh(),
+        r(members, B, ACT).tanh(),
+        r(members, B),
+        r(members, B),
+        torch.full((members, B), done),
+        torch.ones(members, B, dtype=torch.bool),
+    )
 
 
 def agent(cfg: RunConfig, members: int = 1) -> PackAgent:
@@ -31,6 +40,7 @@ def agent(cfg: RunConfig, members: int = 1) -> PackAgent:
 
 
 # --- an independent reference of one update (S = 1, no aux, no normalisation) -------------------
+
 
 def _block(x: Tensor, p: dict[str, Tensor], name: str) -> Tensor:
     h = x @ p[f"{name}.w"] + p[f"{name}.b"]
@@ -108,11 +118,14 @@ def _aux_grad_owners(cfg: RunConfig) -> set[str]:
     return {".".join(n.split(".")[:2]) for n in hit}
 
 
-@pytest.mark.parametrize(("apply_to", "expected"), [
-    ("critic", {"critic.repr"}),
-    ("actor", {"actor.repr"}),
-    ("both", {"actor.repr", "critic.repr"}),
-])
+@pytest.mark.parametrize(
+    ("apply_to", "expected"),
+    [
+        ("critic", {"critic.repr"}),
+        ("actor", {"actor.repr"}),
+        ("both", {"actor.repr", "critic.repr"}),
+    ],
+)
 def test_an_aux_loss_reaches_only_the_representation_it_is_applied_to(
     apply_to: str, expected: set[str]
 ) -> None:
@@ -120,19 +133,27 @@ def test_an_aux_loss_reaches_only_the_representation_it_is_applied_to(
 
 
 def test_the_released_code_never_reached_the_actor() -> None:
-    bug = tiny(aux__losses=["caus"], aux__apply_to="actor", fidelity__legacy_ignore_apply_to=True,
-               fidelity__legacy_actor_aux_bug=True)
+    bug = tiny(
+        aux__losses=["caus"],
+        aux__apply_to="actor",
+        fidelity__legacy_ignore_apply_to=True,
+        fidelity__legacy_actor_aux_bug=True,
+    )
     assert aux_owners(bug) == ["critic"]  # --aux-apply ignored, and the actor side is dead
     assert _aux_grad_owners(bug) == {"critic.repr"}
-    assert aux_owners(tiny(aux__losses=["caus"], aux__apply_to="actor",
-                           fidelity__legacy_ignore_apply_to=True)) == ["actor", "critic"]
+    assert aux_owners(
+        tiny(aux__losses=["caus"], aux__apply_to="actor", fidelity__legacy_ignore_apply_to=True)
+    ) == ["actor", "critic"]
 
 
 def test_predict_trains_its_head_and_the_representation_unless_legacy() -> None:
     fixed = agent(tiny(aux__losses=["predict"], aux__apply_to="critic"))
-    legacy = agent(tiny(aux__losses=["predict"], aux__apply_to="critic", fidelity__legacy_predict_head_only=True))
-    with_caus = agent(tiny(aux__losses=["predict", "caus"], aux__apply_to="critic",
-                           fidelity__legacy_predict_head_only=True))
+    legacy = agent(
+        tiny(aux__losses=["predict"], aux__apply_to="critic", fidelity__legacy_predict_head_only=True)
+    )
+    with_caus = agent(
+        tiny(aux__losses=["predict", "caus"], aux__apply_to="critic", fidelity__legacy_predict_head_only=True)
+    )
     assert fixed.critic_net.repr in fixed.aux_sets and fixed.head_nets["critic/predict"] in fixed.aux_sets
     assert legacy.aux_sets == [legacy.head_nets["critic/predict"]]
     assert with_caus.critic_net.repr in with_caus.aux_sets  # another loss brings g back in, as coded

@@ -15,8 +15,16 @@ def filled(n: int, episode_len: int, capacity: int = 10_000, members: int = 1) -
         ep = 0
         for t in range(n):
             end = (t + 1) % episode_len == 0
-            rp.add(s, np.array([t], np.float32), np.array([0.5], np.float32), float(t),
-                   np.array([t + 1 if not end else -(t + 1)], np.float32), False, end, ep)
+            rp.add(
+                s,
+                np.array([t], np.float32),
+                np.array([0.5], np.float32),
+                float(t),
+                np.array([t + 1 if not end else -(t + 1)], np.float32),
+                False,
+                end,
+                ep,
+            )
             ep += end
     return rp
 
@@ -75,8 +83,14 @@ def test_ring_keeps_the_newest_transitions() -> None:
 def test_members_sample_from_their_own_rows_and_generators() -> None:
     rp = filled(500, episode_len=1000, members=2)
     rp.obs[1] += 10_000
-    smp = rp.sample([np.random.default_rng(5), np.random.default_rng(5)], 64, 100, 200,
-                    legacy_range=False, cross_episodes=True)
+    smp = rp.sample(
+        [np.random.default_rng(5), np.random.default_rng(5)],
+        64,
+        100,
+        200,
+        legacy_range=False,
+        cross_episodes=True,
+    )
     np.testing.assert_array_equal(smp.j[0], smp.j[1])
     rows = np.arange(2)[:, None]
     assert (rp.obs[rows, smp.j][1] - rp.obs[rows, smp.j][0] == 10_000).all()

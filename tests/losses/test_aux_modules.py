@@ -32,9 +32,17 @@ def _batch(z0: Tensor, **kw: Tensor | None) -> AuxBatch:
     s, b = z0.shape[:2]
     zeros_a = torch.zeros(s, b, 1, dtype=F64)
     fields: dict[str, Tensor | None] = {
-        "z0": z0, "z1": None, "zk": None, "zk1": None, "a": zeros_a, "ak": zeros_a.clone(),
-        "r": torch.zeros(s, b, dtype=F64), "rk": torch.zeros(s, b, dtype=F64), "mask": None,
-        "obs1": torch.zeros(s, b, 1, dtype=F64), "head": None,
+        "z0": z0,
+        "z1": None,
+        "zk": None,
+        "zk1": None,
+        "a": zeros_a,
+        "ak": zeros_a.clone(),
+        "r": torch.zeros(s, b, dtype=F64),
+        "rk": torch.zeros(s, b, dtype=F64),
+        "mask": None,
+        "obs1": torch.zeros(s, b, 1, dtype=F64),
+        "head": None,
     }
     fields.update(kw)
     return AuxBatch(**fields)  # type: ignore[arg-type]
@@ -56,8 +64,14 @@ def prop_case() -> AuxBatch:
     # pair 1: dz_j = 1, dz_k = -1: equal magnitudes                         => 0
     # mean = 4.5
     z0 = torch.zeros(1, 2, 1, dtype=F64)
-    return _batch(z0, z1=t([[[1.0], [1.0]]]), zk=z0.clone(), zk1=t([[[2.0], [-1.0]]]),
-                  a=t([[[0.5], [0.0]]]), ak=t([[[0.5], [0.0]]]))
+    return _batch(
+        z0,
+        z1=t([[[1.0], [1.0]]]),
+        zk=z0.clone(),
+        zk1=t([[[2.0], [-1.0]]]),
+        a=t([[[0.5], [0.0]]]),
+        ak=t([[[0.5], [0.0]]]),
+    )
 
 
 def caus_case() -> AuxBatch:
@@ -79,8 +93,9 @@ def repeat_case() -> AuxBatch:
     return _batch(z0, z1=t([[[1.0], [1.0]]]), zk=z0.clone(), zk1=t([[[0.0], [1.0]]]))
 
 
-def predict_head(layer_norm: bool = True, z_dim: int = 1, act_dim: int = 1, obs_dim: int = 2,
-                 width: int = 4) -> dict[str, Tensor]:
+def predict_head(
+    layer_norm: bool = True, z_dim: int = 1, act_dim: int = 1, obs_dim: int = 2, width: int = 4
+) -> dict[str, Tensor]:
     head = AUX_LOSSES.get("predict")().init_head(
         HeadShape(z_dim=z_dim, act_dim=act_dim, obs_dim=obs_dim, width=width, layer_norm=layer_norm),
         [torch.Generator().manual_seed(0)],
@@ -149,7 +164,10 @@ def test_declared_inputs_are_used(name: str, field: str) -> None:
 def test_needs_declarations() -> None:
     needs = {n: AUX_LOSSES.get(n).needs for n in AUX_LOSSES.names()}
     assert needs == {
-        "tc": {"z1"}, "prop": {"z1", "zk", "zk1"}, "caus": {"zk"}, "repeat": {"z1", "zk", "zk1"},
+        "tc": {"z1"},
+        "prop": {"z1", "zk", "zk1"},
+        "caus": {"zk"},
+        "repeat": {"z1", "zk", "zk1"},
         "predict": frozenset(),
     }
     for n, ns in needs.items():
@@ -204,8 +222,12 @@ def test_predict_head_shapes() -> None:
     assert head is not None
     assert {k: tuple(v.shape) for k, v in head.items()} == {
         # vectors are (S, 1, n): they broadcast over the batch without an unsqueeze
-        "pred.h.w": (2, 5, 4), "pred.h.b": (2, 1, 4), "pred.h.ln_g": (2, 1, 4), "pred.h.ln_b": (2, 1, 4),
-        "pred.out.w": (2, 4, 5), "pred.out.b": (2, 1, 5),
+        "pred.h.w": (2, 5, 4),
+        "pred.h.b": (2, 1, 4),
+        "pred.h.ln_g": (2, 1, 4),
+        "pred.h.ln_b": (2, 1, 4),
+        "pred.out.w": (2, 4, 5),
+        "pred.out.b": (2, 1, 5),
     }
     # one draw per member from its own generator
     assert not torch.equal(head["pred.h.w"][0], head["pred.h.w"][1])

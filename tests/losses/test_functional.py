@@ -260,8 +260,15 @@ def test_caus_stacked_batch_of_one_members_do_not_mix() -> None:
 # --- repeatability ----------------------------------------------------------------------------
 
 
-def _rep1(z0j: list[float], dzj: list[float], z0k: list[float], dzk: list[float],
-          aj: list[float], ak: list[float], **kw: object) -> Tensor:
+def _rep1(
+    z0j: list[float],
+    dzj: list[float],
+    z0k: list[float],
+    dzk: list[float],
+    aj: list[float],
+    ak: list[float],
+    **kw: object,
+) -> Tensor:
     j0, k0 = t([z0j]), t([z0k])
     return repeatability(j0, j0 + t([dzj]), t([aj]), k0, k0 + t([dzk]), t([ak]), **kw)  # type: ignore[arg-type]
 
@@ -360,7 +367,10 @@ def _random_args(name: str, s: int, b: int, gen: torch.Generator) -> tuple[Tenso
 
 
 FNS: dict[str, LossFn] = {
-    "tc": temporal_coherence, "prop": proportionality, "caus": causality, "repeat": repeatability,
+    "tc": temporal_coherence,
+    "prop": proportionality,
+    "caus": causality,
+    "repeat": repeatability,
     "predict": prediction,
 }
 

@@ -279,8 +279,10 @@ def test_combine_aux_ratio_changes_value() -> None:
     n, cfg = _norm_and_cfg("continuous", norm__aux_ratio=2.0)
     eps = 1e-5
     # each term normalised to ~1, then 2 * mean
-    assert_close(combine_aux(RAW, n, cfg),
-                 t([2 * (2 / (2 + eps) + 4 / (4 + eps)) / 2, 2 * (1 / (1 + eps) + 3 / (3 + eps)) / 2]))
+    assert_close(
+        combine_aux(RAW, n, cfg),
+        t([2 * (2 / (2 + eps) + 4 / (4 + eps)) / 2, 2 * (1 / (1 + eps) + 3 / (3 + eps)) / 2]),
+    )
     # aux_ratio plays no role in sum mode
     n, cfg = _norm_and_cfg("none", norm__aux_ratio=7.0)
     assert_close(combine_aux(RAW, n, cfg), t([6.0, 4.0]))

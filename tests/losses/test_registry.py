@@ -9,8 +9,11 @@ from roboaux_lab.losses import AUX_LOSSES, NORMALISERS
 from roboaux_lab.registry import Registry, UnknownNameError
 
 LOSS_ALIASES = {
-    "temporal_coherence": "tc", "proportionality": "prop", "causality": "caus",
-    "repeatability": "repeat", "prediction": "predict",
+    "temporal_coherence": "tc",
+    "proportionality": "prop",
+    "causality": "caus",
+    "repeatability": "repeat",
+    "prediction": "predict",
 }
 NORM_ALIASES = {"no_norm": "none", "clip_norm": "clip", "init_norm": "initial", "cont_norm": "continuous"}
 

@@ -18,8 +18,11 @@ ALL_AUX = ["tc", "prop", "caus", "repeat", "predict"]
 
 
 def curves(sink: MemorySink, member: int) -> list[tuple[int, dict[str, float]]]:
-    return [(ep, {k: v for k, v in m.items() if not k.startswith(TIMING)})
-            for mem, ep, m in sink.epochs if mem == member]
+    return [
+        (ep, {k: v for k, v in m.items() if not k.startswith(TIMING)})
+        for mem, ep, m in sink.epochs
+        if mem == member
+    ]
 
 
 def assert_same(a: list[tuple[int, dict[str, float]]], b: list[tuple[int, dict[str, float]]]) -> None:
@@ -123,11 +126,27 @@ def test_epoch_metrics_hold_the_documented_keys() -> None:
     train_pack([tiny(aux__losses=["caus", "predict"], loop__train_steps=50)], sink)
     _, epoch, metrics = sink.epochs[-1]
     required = {
-        "rollout/return_history", "rollout/return", "rollout/episodes", "eval/return",
-        "train/loss_actor", "train/loss_critic", "grads/actor", "grads/critic", "grads/aux",
-        "grads/actor_l2", "grads/critic_l2", "grads/aux_l2", "noise/param_stddev", "noise/distance",
-        "perf/env_steps_per_s", "perf/updates_per_s", "aux/actor/caus", "aux/critic/caus",
-        "aux/critic/predict", "grads/aux/critic/caus_l2", "grads/aux/critic/caus_cos",
+        "rollout/return_history",
+        "rollout/return",
+        "rollout/episodes",
+        "eval/return",
+        "train/loss_actor",
+        "train/loss_critic",
+        "grads/actor",
+        "grads/critic",
+        "grads/aux",
+        "grads/actor_l2",
+        "grads/critic_l2",
+        "grads/aux_l2",
+        "noise/param_stddev",
+        "noise/distance",
+        "perf/env_steps_per_s",
+        "perf/updates_per_s",
+        "aux/actor/caus",
+        "aux/critic/caus",
+        "aux/critic/predict",
+        "grads/aux/critic/caus_l2",
+        "grads/aux/critic/caus_cos",
         "grads/aux/actor/predict_l2",
     }
     assert required <= metrics.keys()

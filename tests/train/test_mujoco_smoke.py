@@ -17,8 +17,10 @@ OBS = {"Ant-v5": 105, "HalfCheetah-v5": 17, "Humanoid-v5": 348, "HumanoidStandup
 @pytest.mark.mujoco
 @pytest.mark.parametrize("env_id", THESIS_ENVS)
 def test_smoke_budget_trains_with_every_aux_loss(env_id: str) -> None:
-    cfg = make_config(budget="smoke", overrides={"env.id": env_id,
-                                                 "aux.losses": ["tc", "prop", "caus", "repeat", "predict"]})
+    cfg = make_config(
+        budget="smoke",
+        overrides={"env.id": env_id, "aux.losses": ["tc", "prop", "caus", "repeat", "predict"]},
+    )
     sink = MemorySink()
     result = train_pack([cfg], sink)
     assert result.states == ["succeeded"]

@@ -84,8 +84,10 @@ def _metrics(cfg_json: str) -> tuple[tuple[int, tuple[tuple[str, float], ...]], 
 
     sink = MemorySink()
     train_pack([from_dict(json.loads(cfg_json))], sink)
-    return tuple((ep, tuple(sorted((k, v) for k, v in m.items() if not k.startswith(("perf/", "total/duration")))))
-                 for _, ep, m in sink.epochs)
+    return tuple(
+        (ep, tuple(sorted((k, v) for k, v in m.items() if not k.startswith(("perf/", "total/duration")))))
+        for _, ep, m in sink.epochs
+    )
 
 
 def run(cfg: RunConfig) -> tuple[Any, ...]:
@@ -95,6 +97,7 @@ def run(cfg: RunConfig) -> tuple[Any, ...]:
 def _differs(a: tuple[Any, ...], b: tuple[Any, ...]) -> bool:
     def norm(x: Any) -> Any:
         return repr(x).replace("nan", "NaN")
+
     return norm(a) != norm(b)
 
 

@@ -24,8 +24,9 @@ class ConstantReward(gym.Env[np.ndarray, np.ndarray]):
     observation_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
     action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         return np.zeros(1, np.float32), {}
 
@@ -39,9 +40,18 @@ if ENV_ID not in gym.registry:
 
 @pytest.mark.parametrize("timeout_is_terminal", [False, True])
 def test_critic_value_under_a_time_limit(timeout_is_terminal: bool) -> None:
-    cfg = tiny(env__id=ENV_ID, ddpg__gamma=GAMMA, ddpg__critic_l2=0.0, ddpg__critic_lr=3e-3, ddpg__tau=0.05,
-               norm__name="none", loop__epochs=4, loop__train_steps=100, loop__eval_every=0,
-               fidelity__timeout_is_terminal=timeout_is_terminal)
+    cfg = tiny(
+        env__id=ENV_ID,
+        ddpg__gamma=GAMMA,
+        ddpg__critic_l2=0.0,
+        ddpg__critic_lr=3e-3,
+        ddpg__tau=0.05,
+        norm__name="none",
+        loop__epochs=4,
+        loop__train_steps=100,
+        loop__eval_every=0,
+        fidelity__timeout_is_terminal=timeout_is_terminal,
+    )
     sink = MemorySink()
     train_pack([cfg], sink)
     q = sink.curve(0, "train/q_mean")[-1]
