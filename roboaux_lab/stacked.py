@@ -94,6 +94,7 @@ class FlatParams:
         total = sum(self.sizes.values())
         self.width = -(-total // ALIGN) * ALIGN
         self.flat = torch.zeros(self.members, self.width)
+        self._pad = torch.zeros(self.members, self.width - total) if self.width > total else None
         self.params: Params = {}
         self._views_of(self.flat, self.params)
         with torch.no_grad():
@@ -112,11 +113,10 @@ class FlatParams:
 
     def flatten(self, grads: list[Tensor]) -> Tensor:
         """Gradients of ``params`` (in order) laid out like ``flat``, zeros in the padding."""
-        buf = torch.zeros_like(self.flat)
-        views: Params = {}
-        self._views_of(buf, views)
-        torch._foreach_copy_(list(views.values()), grads)
-        return buf
+        parts = [g.reshape(self.members, -1) for g in grads]
+        if self._pad is not None:
+            parts.append(self._pad)
+        return torch.cat(parts, 1)
 
     def copy(self, requires_grad: bool = False) -> FlatParams:
         return FlatParams({k: v.detach() for k, v in self.params.items()}, requires_grad)
