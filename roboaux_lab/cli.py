@@ -13,6 +13,7 @@ from roboaux_lab.config import ConfigError, config_keys
 from roboaux_lab.db.cli import db_app
 from roboaux_lab.errors import clean_errors, err
 from roboaux_lab.reports.cli import report_app
+from roboaux_lab.studies.cli import study_app
 
 app = typer.Typer(
     name="roboaux",
@@ -107,6 +108,7 @@ def train(
 
 
 # Sub-commands live with their parts.
+app.add_typer(study_app, name="study")
 app.add_typer(db_app, name="db")
 app.add_typer(report_app, name="report")
 

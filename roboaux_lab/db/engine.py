@@ -107,6 +107,29 @@ def make_engine(url: str, *, readonly: bool = False, create: bool = False) -> En
     return engine
 
 
+def _enable_wal(cur: Any) -> None:
+    """Switch a database to WAL once (the mode is persistent).
+
+    Changing the journal mode needs an exclusive lock, and SQLite may answer SQLITE_BUSY at once
+    instead of calling the busy handler, so two processes creating one new file could see
+    "database is locked": read the mode first, and retry the switch for the busy timeout.
+    """
+    import sqlite3
+    import time
+
+    if str(cur.execute("PRAGMA journal_mode").fetchone()[0]).lower() == "wal":
+        return
+    deadline = time.monotonic() + BUSY_TIMEOUT_S
+    while True:
+        try:
+            cur.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as e:
+            if "locked" not in str(e) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+
+
 def _install_sqlite_hooks(engine: Engine, *, readonly: bool) -> None:
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_conn: Any, _record: Any) -> None:
@@ -116,7 +139,7 @@ def _install_sqlite_hooks(engine: Engine, *, readonly: bool) -> None:
         if readonly:
             cur.execute("PRAGMA query_only=ON")
         else:
-            cur.execute("PRAGMA journal_mode=WAL")  # persistent; a no-op once set
+            _enable_wal(cur)
             cur.execute("PRAGMA synchronous=NORMAL")  # safe in WAL: an app crash loses no commit
             cur.execute("PRAGMA foreign_keys=ON")
         cur.close()

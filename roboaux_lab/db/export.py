@@ -42,7 +42,7 @@ def export(db: str | None, out: Path, fmt: str) -> list[Path]:
         try:
             import pyarrow  # noqa: F401
         except ImportError:
-            raise ValueError("parquet export needs pyarrow (a dependency of roboaux-lab): pip install pyarrow") from None
+            raise ValueError("parquet export needs pyarrow: pip install pyarrow") from None
     url = resolve_url(db)
     engine = make_engine(url, readonly=True)
     out.mkdir(parents=True, exist_ok=True)

@@ -512,10 +512,12 @@ class RunStore(StoreReads):
 
 
 def _pid_alive(pid: int) -> bool:
+    """A live process with this pid; a zombie (killed, not yet reaped by its parent) is dead."""
+    import psutil
+
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
         return False
-    except PermissionError:
+    except psutil.AccessDenied:
         return True  # exists, owned by someone else
-    return True

@@ -1,0 +1,28 @@
+"""The runner: studies' jobs on a local pool of spawned worker processes that survives crashes.
+
+:func:`run_study` is ``roboaux study run``; see docs/studies.md for the guarantees (atomic claims,
+dedupe by config hash, heartbeats and reaping, bounded retries, resume from checkpoints, packs).
+"""
+
+from __future__ import annotations
+
+from roboaux_lab.runner.errors import RunnerError
+from roboaux_lab.runner.jobs import JobView, job_views
+from roboaux_lab.runner.memory import default_pack_size
+from roboaux_lab.runner.options import RunEvents, RunOptions
+from roboaux_lab.runner.prune import prune_replay, prune_succeeded
+from roboaux_lab.runner.run import RunResult, prepare_study, run_study
+
+__all__ = [
+    "JobView",
+    "RunEvents",
+    "RunOptions",
+    "RunResult",
+    "RunnerError",
+    "default_pack_size",
+    "job_views",
+    "prepare_study",
+    "prune_replay",
+    "prune_succeeded",
+    "run_study",
+]

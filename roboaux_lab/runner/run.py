@@ -1,0 +1,106 @@
+"""``study run``: record a study's jobs, then run them on the coordinator's pool until none is left.
+
+From Python, call :func:`run_study` under ``if __name__ == "__main__":``: its workers are spawned,
+and a spawned process imports the main module again.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import random
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from types import FrameType
+
+from roboaux_lab.db import RunStore, init_db
+from roboaux_lab.runner.errors import RunnerError
+from roboaux_lab.runner.jobs import JobView, job_views
+from roboaux_lab.runner.memory import default_pack_size, env_dims
+from roboaux_lab.runner.options import NoEvents, RunEvents, RunOptions
+from roboaux_lab.runner.pool import Coordinator
+from roboaux_lab.studies.expand import JobSpec, expand
+from roboaux_lab.studies.spec import StudySpec
+
+
+@dataclass(frozen=True, slots=True)
+class RunResult:
+    study: str
+    """The study's name in the store."""
+    views: tuple[JobView, ...]
+    """Every job of the run, as it stands at the end."""
+    pack: int
+
+
+def prepare_study(store: RunStore, spec: StudySpec) -> list[JobSpec]:
+    """Expand the study and record its jobs (idempotent), in expansion order."""
+    jobs = expand(spec)
+    store.ensure_study(spec.store_name, spec.to_json())
+    store.add_jobs([j.config for j in jobs], spec.store_name, [j.arm for j in jobs])
+    return jobs
+
+
+def run_study(
+    spec: StudySpec, url: str, options: RunOptions | None = None, events: RunEvents | None = None
+) -> RunResult:
+    """Run (or resume) every job of a study; returns when none is left to run, or re-raises Ctrl-C.
+
+    Raises:
+        RunnerError: Bad options, or worker processes that keep dying before they claim a job.
+        KeyboardInterrupt: After the running attempts were recorded as interrupted.
+    """
+    options = options or RunOptions()
+    if options.workers < 1:
+        raise RunnerError(f"--workers must be at least 1, got {options.workers}")
+    if options.pack is not None and options.pack < 1:
+        raise RunnerError(f"--pack must be at least 1, got {options.pack}")
+    for env_id in spec.envs:  # an env the trainer cannot drive (not a Box) fails here, not in a worker
+        env_dims(env_id)
+    init_store(url)
+    store = RunStore(url)
+    try:
+        jobs = prepare_study(store, spec)
+        pack = options.pack or default_pack_size(jobs, options.workers)
+        coordinator = Coordinator(store, spec.store_name, jobs, pack, options, events or NoEvents())
+        with _sigterm_as_interrupt():
+            coordinator.run()
+        return RunResult(spec.store_name, tuple(job_views(store, jobs)), pack)
+    finally:
+        store.close()
+
+
+def init_store(url: str, tries: int = 6) -> None:
+    """init_db, retried when SQLite says "database is locked".
+
+    Two ``study run`` commands that create one new SQLite file at the same moment can collide on
+    its switch to WAL mode (``PRAGMA journal_mode=WAL`` answers "locked" without waiting).
+    """
+    from sqlalchemy.exc import OperationalError
+
+    for attempt in range(tries):
+        try:
+            init_db(url)
+            return
+        except OperationalError as e:
+            if "locked" not in str(e) or attempt == tries - 1:
+                raise
+            time.sleep(random.uniform(0.1, 0.4) * (attempt + 1))
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM on the coordinator (kill, a service manager) stops it like Ctrl-C."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)

@@ -1,0 +1,263 @@
+"""``roboaux study``: list, show, plan, run, status and prune studies (thin commands).
+
+Every command takes a study name from ``studies/`` or a path to a study file, and the overrides
+``--env`` (repeatable or comma-separated), ``--seeds`` (0,1,2 or 0-4) and ``--budget``.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+from rich.console import Console
+
+from roboaux_lab.studies.spec import StudySpec, load_study, study_files, with_overrides
+from roboaux_lab.studies.validate import parse_seed_text
+
+study_app = typer.Typer(
+    name="study",
+    help="The thesis' experiments as declared grids, run on a pool of workers that survives crashes.",
+    no_args_is_help=True,
+    rich_markup_mode="rich",
+)
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def clean(fn: F) -> F:
+    """roboaux_lab.cli.clean_errors, imported when called (roboaux_lab.cli imports this module).
+
+    Store errors (a missing study, a schema to migrate) are reported the same way, one red line.
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from roboaux_lab.cli import clean_errors, err
+        from roboaux_lab.db import StoreError
+
+        try:
+            return clean_errors(fn)(*args, **kwargs)
+        except StoreError as e:
+            err.print(f"[bold red]error:[/] {e}", highlight=False, markup=True, soft_wrap=True)
+            raise typer.Exit(2) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def default_studies_dir() -> Path:
+    """./studies, or the studies folder of the source tree this package is installed from."""
+    here = Path("studies")
+    repo = Path(__file__).resolve().parents[2] / "studies"
+    return here if here.is_dir() or not repo.is_dir() else repo
+
+
+Name = Annotated[str, typer.Argument(help="A study in studies/ (see `roboaux study list`) or a study file.")]
+Env = Annotated[
+    list[str] | None, typer.Option("--env", help="Envs instead of the study's (repeat or comma-separate).")
+]
+Seeds = Annotated[str | None, typer.Option(help="Seeds instead of the study's: 0,1,2 or 0-4.")]
+Budget = Annotated[str | None, typer.Option(help="smoke, quick or full instead of the study's budget.")]
+Db = Annotated[
+    str | None,
+    typer.Option("--db", help="Store URL or SQLite path (default $ROBOAUX_DB, then db/roboaux.sqlite)."),
+]
+Workers = Annotated[int, typer.Option(help="Worker processes.")]
+Pack = Annotated[
+    int | None, typer.Option(help="Most seeds per pack (default: an arm's seeds, bounded by memory).")
+]
+Retries = Annotated[int, typer.Option(help="Retries of a failed job.")]
+RunsDir = Annotated[Path, typer.Option(help="Where job folders (log, checkpoints, replay) go.")]
+StudiesDir = Annotated[Path | None, typer.Option(help="Where study names are looked up.", hidden=True)]
+
+
+def load(
+    name: str,
+    env: list[str] | None = None,
+    seeds: str | None = None,
+    budget: str | None = None,
+    studies_dir: Path | None = None,
+) -> StudySpec:
+    """The study with the command line's overrides, validated."""
+    spec = load_study(name, studies_dir or default_studies_dir())
+    envs = [e.strip() for item in env for e in item.split(",") if e.strip()] if env else None
+    return with_overrides(spec, envs=envs, seeds=parse_seed_text(seeds) if seeds else None, budget=budget)
+
+
+def _url(db: str | None) -> str:
+    from roboaux_lab.db import resolve_url
+
+    return resolve_url(db)
+
+
+def _pack(jobs: list[Any], workers: int, pack: int | None) -> int:
+    from roboaux_lab.runner.memory import default_pack_size
+
+    return pack or default_pack_size(jobs, workers)
+
+
+@study_app.command("list")
+@clean
+def list_(studies_dir: StudiesDir = None) -> None:
+    """The study files in studies/, with what they feed and their size."""
+    from roboaux_lab.studies.errors import StudyError
+    from roboaux_lab.studies.tables import list_table
+
+    folder = studies_dir or default_studies_dir()
+    rows: list[tuple[Path, StudySpec | Exception]] = []
+    for path in study_files(folder):
+        try:
+            rows.append((path, load_study(path, folder)))
+        except StudyError as e:
+            rows.append((path, e))
+    Console().print(list_table(rows) if rows else f"no study files in {folder}")
+
+
+@study_app.command()
+@clean
+def show(
+    name: Name,
+    env: Env = None,
+    seeds: Seeds = None,
+    budget: Budget = None,
+    workers: Workers = 2,
+    pack: Pack = None,
+    studies_dir: StudiesDir = None,
+) -> None:
+    """Arms x envs x seeds, the job count and an estimated cost."""
+    from roboaux_lab.studies import estimate, expand, tables
+
+    spec = load(name, env, seeds, budget, studies_dir)
+    jobs = expand(spec)
+    Console().print(tables.show(spec, jobs, estimate(jobs, workers, _pack(jobs, workers, pack))))
+
+
+@study_app.command()
+@clean
+def plan(
+    name: Name,
+    env: Env = None,
+    seeds: Seeds = None,
+    budget: Budget = None,
+    db: Db = None,
+    workers: Workers = 2,
+    pack: Pack = None,
+    retries: Retries = 2,
+    studies_dir: StudiesDir = None,
+) -> None:
+    """Dry run: per cell, the jobs new / done / running / failed, and what `study run` would run."""
+    from roboaux_lab.db import RunStore
+    from roboaux_lab.runner.jobs import job_views, runnable_packs
+    from roboaux_lab.studies import estimate, expand, tables
+
+    spec = load(name, env, seeds, budget, studies_dir)
+    jobs, url = expand(spec), _url(db)
+    store = RunStore(url)
+    views = job_views(store, jobs)
+    size = _pack(jobs, workers, pack)
+    todo = [v.job for v in views if v.runnable(retries)]
+    console = Console()
+    console.print(f"[bold]{spec.store_name}[/] against {url}")
+    changed = tables.changed_since_last_run(store, spec)
+    if changed:
+        console.print(
+            f"[yellow]note[/]: {', '.join(changed)} changed since the study last ran; the jobs of "
+            "the old version stay in the store under this study"
+        )
+    console.print(tables.plan_table(views, retries))
+    cost = estimate(todo, workers, size) if todo else None
+    console.print(tables.plan_summary(views, retries, runnable_packs(views, size, retries), size, cost))
+
+
+@study_app.command()
+@clean
+def run(
+    name: Name,
+    budget: Budget = None,
+    workers: Workers = 2,
+    pack: Pack = None,
+    env: Env = None,
+    seeds: Seeds = None,
+    db: Db = None,
+    runs_dir: RunsDir = Path("runner"),
+    retries: Retries = 2,
+    prune: Annotated[bool, typer.Option(help="Delete each job's replay files when it succeeds.")] = False,
+    studies_dir: StudiesDir = None,
+) -> None:
+    """Run (or resume) every job of a study on a pool of workers, with live progress.
+
+    Finished jobs are skipped, so running the same command again is how a study resumes.
+    """
+    from roboaux_lab.runner import RunOptions, run_study
+    from roboaux_lab.runner.display import ProgressDisplay
+    from roboaux_lab.studies import tables
+
+    spec, url, console = load(name, env, seeds, budget, studies_dir), _url(db), Console()
+    options = RunOptions(workers=workers, pack=pack, runs_dir=runs_dir, max_retries=retries, prune=prune)
+    n = len(spec.envs) * len(spec.arms) * len(spec.seeds)
+    plural = "s" if workers > 1 else ""
+    console.print(
+        f"[bold]{spec.store_name}[/]: {n} jobs on {workers} worker{plural}; store {url}; "
+        f"job folders in {runs_dir}/"
+    )
+    with ProgressDisplay(console, spec.store_name, n, retries) as display:
+        result = run_study(spec, url, options, display)
+    console.print(tables.summary(result.views, retries))
+    failed = [v for v in result.views if v.state == "failed"]
+    if failed:
+        console.print(
+            f"[red]{len(failed)} jobs failed[/]: roboaux study status {name} shows the last error; "
+            "the tracebacks are in the store and each job's log.txt"
+        )
+        raise typer.Exit(1)
+
+
+@study_app.command()
+@clean
+def status(
+    name: Name,
+    env: Env = None,
+    seeds: Seeds = None,
+    budget: Budget = None,
+    db: Db = None,
+    retries: Retries = 2,
+    studies_dir: StudiesDir = None,
+) -> None:
+    """Counts by state, each running job's epoch and heartbeat age, an ETA and the last error."""
+    from roboaux_lab.db import RunStore, StoreNotFoundError
+    from roboaux_lab.runner.jobs import job_views, running
+    from roboaux_lab.studies import expand, tables
+
+    spec, url = load(name, env, seeds, budget, studies_dir), _url(db)
+    store = RunStore(url)
+    views = job_views(store, expand(spec))
+    try:
+        run = running(store, views)
+    except StoreNotFoundError:
+        run = []
+    again = f"roboaux study run {name}" + (f" --budget {budget}" if budget else "")
+    Console().print(tables.status(spec.store_name, url, views, run, retries, again))
+
+
+@study_app.command("prune")
+@clean
+def prune_(
+    name: Name,
+    env: Env = None,
+    seeds: Seeds = None,
+    budget: Budget = None,
+    db: Db = None,
+    runs_dir: RunsDir = Path("runner"),
+    studies_dir: StudiesDir = None,
+) -> None:
+    """Delete the replay files (runner/<job>/replay/*.bin) of the study's succeeded jobs."""
+    from roboaux_lab.db import RunStore
+    from roboaux_lab.runner import job_views, prune_succeeded
+    from roboaux_lab.studies import expand
+
+    spec = load(name, env, seeds, budget, studies_dir)
+    result = prune_succeeded(job_views(RunStore(_url(db)), expand(spec)), runs_dir)
+    Console().print(
+        f"pruned the replay of {result.jobs} succeeded jobs: {result.freed_bytes / 2**20:.1f} MiB freed"
+    )

@@ -1,0 +1,214 @@
+"""What the ``study`` commands print: rich tables and lines, built from specs, jobs and store views."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+from rich.console import Group, RenderableType
+from rich.table import Table
+from rich.text import Text
+
+from roboaux_lab.db import RunStore, StoreError
+from roboaux_lab.runner.jobs import PLAN_COLUMNS, JobView, RunningView, counts, eta_seconds, last_error
+from roboaux_lab.studies.cost import DEFAULT_RATE, RATES, Cost, format_duration, format_steps
+from roboaux_lab.studies.expand import JobSpec, cells
+from roboaux_lab.studies.spec import StudySpec
+
+
+def _value(v: object) -> str:
+    return json.dumps(v, default=str)
+
+
+def _n(count: int, word: str) -> str:
+    return f"{count} {word}{'' if count == 1 else 's'}"
+
+
+def list_table(rows: Sequence[tuple[Path, StudySpec | Exception]]) -> RenderableType:
+    """Two lines per study: name, figures, jobs and budget; then its description."""
+    lines: list[RenderableType] = []
+    width = max((len(p.stem) for p, _ in rows), default=0) + 2
+    for path, spec in rows:
+        if isinstance(spec, Exception):
+            lines.append(Text.assemble((path.stem.ljust(width), "bold"), (f"invalid: {spec}", "red")))
+            continue
+        n = len(spec.envs) * len(spec.arms) * len(spec.seeds)
+        grid = f"{_n(len(spec.envs), 'env')} x {_n(len(spec.arms), 'arm')} x {_n(len(spec.seeds), 'seed')}"
+        figures = ", ".join(spec.figures) or "no figure"
+        lines.append(
+            Text.assemble(
+                (spec.name.ljust(width), "bold"), f"{figures}: {n} jobs ({grid}), budget {spec.budget}"
+            )
+        )
+        if spec.description:
+            lines.append(Text("    " + spec.description, style="dim"))
+    return Group(*lines)
+
+
+def cost_line(cost: Cost) -> str:
+    rates = sorted({f"{k.removesuffix('-v5')} {v:.0f}" for k, v in RATES.items()})
+    return (
+        f"cost: {format_steps(cost.env_steps)} env steps in {cost.jobs} jobs; estimated time "
+        f"~{format_duration(cost.seconds)} on {cost.workers} workers with packs of up to {cost.pack} "
+        f"(a rough estimate, at {', '.join(rates)} (other envs {DEFAULT_RATE:.0f}) env steps/s per job)"
+    )
+
+
+def show(spec: StudySpec, jobs: Sequence[JobSpec], cost: Cost) -> RenderableType:
+    lp = jobs[0].config.loop
+    head = Text.assemble(
+        (spec.name, "bold"),
+        f"  ({spec.source})",
+        f"  feeds {', '.join(spec.figures)}" if spec.figures else "",
+    )
+    lines = [
+        head,
+        Text(spec.description) if spec.description else Text(""),
+        Text(
+            f"profile {spec.profile}, budget {spec.budget}: {lp.epochs} epochs x {lp.cycles} cycles x "
+            f"{lp.rollout_steps} steps = {jobs[0].env_steps:,} env steps per job"
+        ),
+        Text(
+            f"{_n(len(spec.arms), 'arm')} x {_n(len(spec.envs), 'env')} x {_n(len(spec.seeds), 'seed')} = "
+            f"{len(jobs)} jobs "
+            f"(stored as study {spec.store_name!r})"
+        ),
+        Text(f"envs: {', '.join(spec.envs)}"),
+        Text(f"seeds: {', '.join(map(str, spec.seeds))}"),
+    ]
+    if spec.base:
+        lines.append(Text("base: " + ", ".join(f"{k} = {_value(v)}" for k, v in spec.base.items())))
+    arms = Table("arm", "overrides", box=None, header_style="bold", padding=(0, 2))
+    for arm in spec.arms:
+        arms.add_row(arm.label, ", ".join(f"{k} = {_value(v)}" for k, v in arm.overrides.items()) or "(none)")
+    return Group(*lines, arms, Text(cost_line(cost)))
+
+
+def changed_since_last_run(store: RunStore, spec: StudySpec) -> list[str]:
+    """The fields among profile, base and arms that differ from the spec stored at the last run."""
+    try:
+        record = store.get_study(spec.store_name)
+    except StoreError:  # no database yet
+        return []
+    if record is None or not record.spec_json:
+        return []
+    old, new = json.loads(record.spec_json), json.loads(spec.to_json())
+    return [f for f in ("profile", "base", "arms") if old.get(f) != new.get(f)]
+
+
+def plan_table(views: Sequence[JobView], max_retries: int) -> Table:
+    """One row per (env, arm) cell: jobs by plan state (columns that are all zero are left out) and
+    the seeds that would run."""
+    by_hash = {v.job.hash: v for v in views}
+    groups = cells(v.job for v in views)
+    states = {key: [by_hash[j.hash].plan_state(max_retries) for j in jobs] for key, jobs in groups.items()}
+    shown = [c for c in PLAN_COLUMNS if c in ("new", "done") or any(c in st for st in states.values())]
+    table = Table(box=None, header_style="bold")
+    for col in ("env", "arm"):
+        table.add_column(col, no_wrap=True)
+    for col in ("jobs", *shown):
+        table.add_column(col, justify="right")
+    table.add_column("to run (seeds)")
+    for (env, arm), jobs in groups.items():
+        st = states[(env, arm)]
+        todo = [str(j.seed) for j in jobs if by_hash[j.hash].runnable(max_retries)]
+        table.add_row(env, arm, str(len(jobs)), *(str(st.count(c)) for c in shown), ", ".join(todo) or "-")
+    return table
+
+
+def plan_summary(views: Sequence[JobView], max_retries: int, packs: int, pack: int, cost: Cost | None) -> str:
+    todo = [v for v in views if v.runnable(max_retries)]
+    if not todo:
+        return f"nothing to run: all {len(views)} jobs are done, running, or have a stored reason why not"
+    resume = sum(v.plan_state(max_retries) == "resume" for v in todo)
+    retry = sum(v.plan_state(max_retries) == "retry" for v in todo)
+    extra = ", ".join(
+        x for x in (f"{resume} resume" if resume else "", f"{retry} retry" if retry else "") if x
+    )
+    line = (
+        f"would run {len(todo)} of {len(views)} jobs{f' ({extra})' if extra else ''} in {packs} packs "
+        f"of up to {pack}"
+    )
+    return line + (f"; {cost_line(cost)}" if cost else "")
+
+
+def _age(seconds: float | None) -> str:
+    return "-" if seconds is None else f"{format_duration(seconds)} ago"
+
+
+def status(
+    study: str,
+    where: str,
+    views: Sequence[JobView],
+    run: Sequence[RunningView],
+    max_retries: int,
+    command: str = "roboaux study run",
+) -> RenderableType:
+    c = counts(views)
+    order = ("succeeded", "running", "pending", "diverged", "failed", "lost", "interrupted", "cancelled")
+    parts = [f"{c[s]} {s}" for s in order if c.get(s)]
+    lines: list[RenderableType] = [
+        Text.assemble((study, "bold"), f" in {where}: {len(views)} jobs: ", ", ".join(parts))
+    ]
+    if run:
+        table = Table(
+            "running job",
+            "attempt",
+            "worker",
+            "epoch",
+            "heartbeat",
+            "pace",
+            box=None,
+            header_style="bold",
+            padding=(0, 2),
+        )
+        for r in run:
+            att = r.view.latest
+            assert att is not None
+            pace = f"{r.seconds_per_epoch:.1f} s/epoch" if r.seconds_per_epoch else "-"
+            table.add_row(
+                r.view.job.label,
+                str(att.attempt_no),
+                f"{att.worker} pid {att.pid} on {att.host}",
+                f"{r.epoch or 0}/{r.view.job.config.loop.epochs}",
+                _age(r.heartbeat_age_s),
+                pace,
+            )
+        lines.append(table)
+    eta = eta_seconds(views, run, max_retries)
+    todo = sum(v.runnable(max_retries) for v in views)
+    if eta is not None:
+        lines.append(Text(f"ETA ~{format_duration(eta)} (at the running jobs' pace, as many at a time)"))
+    elif todo:
+        lines.append(Text(f"not running; {todo} jobs left to run: {command}"))
+    err = last_error(views)
+    if err is not None:
+        view, att = err
+        when = att.ended_at.astimezone(dt.UTC).strftime("%Y-%m-%d %H:%M UTC") if att.ended_at else ""
+        lines.append(
+            Text.assemble(
+                ("last error: ", "bold red"),
+                f"{view.job.label}, attempt {att.attempt_no} ({att.state}, {when}): {att.error}",
+            )
+        )
+    return Group(*lines)
+
+
+def summary(views: Sequence[JobView], max_retries: int) -> RenderableType:
+    c = counts(views)
+    lines: list[RenderableType] = [Text("jobs: " + ", ".join(f"{n} {s}" for s, n in sorted(c.items())))]
+    for v in views:
+        att = v.latest
+        if att is not None and v.state in ("failed", "diverged") and att.error:
+            again = " (will be retried)" if v.runnable(max_retries) else ""
+            lines.append(
+                Text(
+                    f"  {v.state} {v.job.label}{again}: {att.error}",
+                    style="red" if v.state == "failed" else "yellow",
+                )
+            )
+    if c.get("running"):
+        lines.append(Text(f"{c['running']} jobs are running in another `study run` (see `study status`)"))
+    return Group(*lines)

@@ -1,0 +1,115 @@
+"""``roboaux study list / show / plan / status`` output, and bad input as one red line with exit code 2."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from study_helpers import REPO_STUDIES, write_study
+from typer.testing import CliRunner
+
+from roboaux_lab.studies.cli import study_app
+
+WIDE = {"COLUMNS": "200"}
+
+
+def _run(*args: str) -> tuple[int, str]:
+    result = CliRunner().invoke(study_app, list(args), env=WIDE)
+    return result.exit_code, result.output
+
+
+def test_list_shows_every_study_with_its_figure_and_size() -> None:
+    code, out = _run("list", "--studies-dir", str(REPO_STUDIES))
+    assert code == 0
+    assert "individual-losses  figure5: 72 jobs (4 envs x 6 arms x 3 seeds), budget full" in out
+    assert "joint-losses       figure6, figure7: 24 jobs" in out
+    assert "actor-critic       figure4: 4 jobs (1 env x 4 arms x 1 seed)" in out
+    assert "normalisers        figure8: 8 jobs" in out
+
+
+def test_list_marks_a_broken_file_instead_of_failing(tmp_path: Path) -> None:
+    write_study(tmp_path, "good", arms={"a": {}})
+    (tmp_path / "bad.toml").write_text('envs = ["Nope-v0"]\nseeds = [0]\n[[arms]]\nlabel = "a"\n')
+    code, out = _run("list", "--studies-dir", str(tmp_path))
+    assert code == 0 and "good" in out and "invalid:" in out and "unknown gymnasium env 'Nope-v0'" in out
+
+
+def test_show_gives_the_grid_the_job_count_and_an_estimated_cost() -> None:
+    code, out = _run("show", "individual-losses", "--studies-dir", str(REPO_STUDIES), "--pack", "3")
+    assert code == 0, out
+    assert "6 arms x 4 envs x 3 seeds = 72 jobs" in out
+    assert "500 epochs x 20 cycles x 100 steps = 1,000,000 env steps per job" in out
+    assert "cost: 72.0M env steps in 72 jobs; estimated time ~" in out and "rough estimate" in out
+    assert re.search(r'\n\s*caus\s+aux.losses = \["caus"\]', out)
+
+
+def test_show_applies_the_command_line_overrides() -> None:
+    code, out = _run(
+        "show",
+        "actor-critic",
+        "--studies-dir",
+        str(REPO_STUDIES),
+        "--budget",
+        "smoke",
+        "--env",
+        "HalfCheetah-v5,Ant-v5",
+        "--seeds",
+        "0-2",
+    )
+    assert code == 0, out
+    assert "4 arms x 2 envs x 3 seeds = 24 jobs (stored as study 'actor-critic@smoke')" in out
+
+
+def test_plan_against_a_missing_database_says_everything_is_new_and_creates_nothing(tmp_path: Path) -> None:
+    db = tmp_path / "none.sqlite"
+    code, out = _run(
+        "plan", "joint-losses", "--studies-dir", str(REPO_STUDIES), "--db", str(db), "--pack", "3"
+    )
+    assert code == 0, out
+    assert "would run 24 of 24 jobs in 8 packs of up to 3" in out
+    assert not db.exists()
+
+
+def test_status_before_anything_ran(tmp_path: Path) -> None:
+    path = write_study(tmp_path, "s", arms={"a": {}}, seeds=(0, 1))
+    code, out = _run("status", str(path), "--db", str(tmp_path / "none.sqlite"))
+    assert code == 0, out
+    assert "2 jobs: 2 pending" in out and "not running; 2 jobs left to run: roboaux study run" in out
+
+
+def test_bad_input_is_one_red_line_and_exit_code_2(tmp_path: Path) -> None:
+    path = write_study(tmp_path, "s", arms={"a": {"aux.lossez": ["tc"]}})
+    cart = write_study(tmp_path, "cart", arms={"a": {}}, envs=("CartPole-v1",))
+    for args, message in [
+        (
+            ["run", str(cart), "--db", str(tmp_path / "c.sqlite"), "--pack", "1"],
+            "Discrete action space; DDPG needs Box",
+        ),
+        (
+            ["show", str(path)],
+            "arms[0].overrides (arm 'a'): unknown config key 'aux.lossez'; valid: aux.losses",
+        ),
+        (["show", "nope", "--studies-dir", str(REPO_STUDIES)], "unknown study 'nope'; valid: actor-critic"),
+        (["show", "actor-critic", "--studies-dir", str(REPO_STUDIES), "--seeds", "x"], "--seeds: expected"),
+        (
+            ["show", "actor-critic", "--studies-dir", str(REPO_STUDIES), "--env", "Humanoid-v9"],
+            "--env: unknown gymnasium env 'Humanoid-v9'; did you mean",
+        ),
+        (
+            [
+                "run",
+                "actor-critic",
+                "--studies-dir",
+                str(REPO_STUDIES),
+                "--workers",
+                "0",
+                "--db",
+                str(tmp_path / "x.sqlite"),
+            ],
+            "--workers must be at least 1",
+        ),
+    ]:
+        code, out = _run(*args)
+        assert code == 2, out
+        assert "error:" in out and message in out, out
+        assert "Traceback" not in out
