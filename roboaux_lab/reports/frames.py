@@ -175,6 +175,14 @@ def load_study(study: str, db: str | None) -> StudyData:
         df = runs(study=study, db=db)
     except StoreNotFoundError:
         raise NothingToDraw(f"there is no store at {where}; run {study_hint(study)}") from None
+    if df.empty and "@" not in study:
+        # `study run NAME --budget smoke` stores NAME@smoke, so a smoke run never mixes with the
+        # real one; with no runs of NAME itself, draw its budget variant with the most runs.
+        every = runs(db=db)
+        variants = every[every["study"].astype(str).str.startswith(study + "@")]
+        if not variants.empty:
+            study = str(variants["study"].value_counts().sort_index().idxmax())
+            df = runs(study=study, db=db)
     if df.empty:
         every = runs(db=db)
         if every.empty:

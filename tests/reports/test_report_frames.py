@@ -84,3 +84,26 @@ def test_unknown_key_lists_the_stored_keys(store_url: str) -> None:
     data = frames.load_study("individual-losses", store_url)
     with pytest.raises(frames.ReportError, match="stored keys: grads/actor, rollout/return_history"):
         frames.check_key(data, "eval/return")
+
+
+def test_a_study_without_runs_falls_back_to_its_budget_variant(tmp_path: object) -> None:
+    # `roboaux study run individual-losses --budget smoke` stores `individual-losses@smoke`;
+    # `roboaux report figure5` must then draw it (the variant with the most runs).
+    from pathlib import Path
+
+    from report_helpers import KEY, cfg, claim_all
+
+    from roboaux_lab.db import RunStore, init_db
+
+    url = f"sqlite:///{Path(str(tmp_path)) / 'v.sqlite'}"
+    init_db(url)
+    with RunStore(url) as st:
+        st.add_jobs([cfg("Ant-v5", [], s) for s in (0, 1)], "individual-losses@smoke", ["no aux"] * 2)
+        st.add_jobs([cfg("Ant-v5", [], 5)], "individual-losses@quick", ["no aux"])
+        claim_all(st, "individual-losses@smoke", lambda c, e: {KEY: float(e)})
+        claim_all(st, "individual-losses@quick", lambda c, e: {KEY: float(e)})
+    data = frames.load_study("individual-losses", url)
+    assert data.study == "individual-losses@smoke"
+    assert sorted(data.runs["seed"]) == [0, 1]
+    with pytest.raises(frames.NothingToDraw, match="individual-losses@smoke"):
+        frames.load_study("joint-losses", url)
