@@ -76,31 +76,32 @@ def train(
     set_: Annotated[
         list[str] | None, typer.Option("--set", help="Any config key=value (repeatable).")
     ] = None,
-    out: Annotated[
-        Path | None, typer.Option(help="JSON-lines metrics file (default: in the job folder).")
+    db: Annotated[
+        str | None, typer.Option(help="Run store URL (default: $ROBOAUX_DB, else db/roboaux.sqlite).")
     ] = None,
     runs_dir: Annotated[Path, typer.Option(help="Where job folders (checkpoints, replay) go.")] = Path(
         "runner"
     ),
     fresh: Annotated[bool, typer.Option(help="Ignore existing checkpoints and start over.")] = False,
 ) -> None:
-    """Train one job (or one pack of seeds) with a progress bar; resumes from its checkpoint."""
-    from roboaux_lab.train.run import train_command
+    """Train one job (or one pack of seeds) with a progress bar; its metrics land in the run store
+    (study "train"), and rerunning the same command resumes it or finds it done."""
+    from roboaux_lab.runner.train_one import train_command
 
     overrides = {
-        "env.id": env,
         "aux.losses": [a for a in aux.split(",") if a],
         "aux.apply_to": apply,
         "norm.name": norm,
         **parse_sets(set_),
     }
     train_command(
+        env=env,
         seeds=seed or [0],
         budget=budget,
         epochs=epochs,
         profile=profile,
         overrides=overrides,
-        out=out,
+        db=db,
         runs_dir=runs_dir,
         fresh=fresh,
         console=Console(),

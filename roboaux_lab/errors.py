@@ -24,8 +24,7 @@ _ERRORS: tuple[tuple[str, str], ...] = (
     ("roboaux_lab.train.loop", "PackError"),
     ("roboaux_lab.studies.errors", "StudyError"),
     ("roboaux_lab.runner.errors", "RunnerError"),
-    ("roboaux_lab.db.errors", "StoreNotFoundError"),
-    ("roboaux_lab.db.errors", "SchemaError"),
+    ("roboaux_lab.db.errors", "StoreError"),  # a missing database or study, a schema to migrate
     ("roboaux_lab.reports.errors", "ReportError"),
 )
 

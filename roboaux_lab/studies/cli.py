@@ -6,14 +6,13 @@ Every command takes a study name from ``studies/`` or a path to a study file, an
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
 
+from roboaux_lab.errors import clean_errors
 from roboaux_lab.studies.spec import StudySpec, load_study, study_files, with_overrides
 from roboaux_lab.studies.validate import parse_seed_text
 
@@ -23,27 +22,9 @@ study_app = typer.Typer(
     no_args_is_help=True,
     rich_markup_mode="rich",
 )
-F = TypeVar("F", bound=Callable[..., Any])
 
 
-def clean(fn: F) -> F:
-    """roboaux_lab.cli.clean_errors, imported when called (roboaux_lab.cli imports this module).
-
-    Store errors (a missing study, a schema to migrate) are reported the same way, one red line.
-    """
-
-    @functools.wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        from roboaux_lab.cli import clean_errors, err
-        from roboaux_lab.db import StoreError
-
-        try:
-            return clean_errors(fn)(*args, **kwargs)
-        except StoreError as e:
-            err.print(f"[bold red]error:[/] {e}", highlight=False, markup=True, soft_wrap=True)
-            raise typer.Exit(2) from None
-
-    return wrapper  # type: ignore[return-value]
+clean = clean_errors  # known errors (store errors included) -> one red line, no traceback
 
 
 def default_studies_dir() -> Path:
@@ -189,25 +170,32 @@ def run(
 
     Finished jobs are skipped, so running the same command again is how a study resumes.
     """
-    from roboaux_lab.runner import RunOptions, run_study
+    from roboaux_lab.runner import RunOptions
+
+    spec = load(name, env, seeds, budget, studies_dir)
+    options = RunOptions(workers=workers, pack=pack, runs_dir=runs_dir, max_retries=retries, prune=prune)
+    run_in_foreground(spec, _url(db), options, Console(), status_hint=f"roboaux study status {name}")
+
+
+def run_in_foreground(spec: StudySpec, url: str, options: Any, console: Console, status_hint: str) -> None:
+    """Run a study with live progress bars and a summary; exit 1 if jobs failed for good."""
+    from roboaux_lab.runner import run_study
     from roboaux_lab.runner.display import ProgressDisplay
     from roboaux_lab.studies import tables
 
-    spec, url, console = load(name, env, seeds, budget, studies_dir), _url(db), Console()
-    options = RunOptions(workers=workers, pack=pack, runs_dir=runs_dir, max_retries=retries, prune=prune)
     n = len(spec.envs) * len(spec.arms) * len(spec.seeds)
-    plural = "s" if workers > 1 else ""
+    plural = "s" if options.workers > 1 else ""
     console.print(
-        f"[bold]{spec.store_name}[/]: {n} jobs on {workers} worker{plural}; store {url}; "
-        f"job folders in {runs_dir}/"
+        f"[bold]{spec.store_name}[/]: {n} jobs on {options.workers} worker{plural}; store {url}; "
+        f"job folders in {options.runs_dir}/"
     )
-    with ProgressDisplay(console, spec.store_name, n, retries) as display:
+    with ProgressDisplay(console, spec.store_name, n, options.max_retries) as display:
         result = run_study(spec, url, options, display)
-    console.print(tables.summary(result.views, retries))
+    console.print(tables.summary(result.views, options.max_retries))
     failed = [v for v in result.views if v.state == "failed"]
     if failed:
         console.print(
-            f"[red]{len(failed)} jobs failed[/]: roboaux study status {name} shows the last error; "
+            f"[red]{len(failed)} jobs failed[/]: {status_hint} shows the last error; "
             "the tracebacks are in the store and each job's log.txt"
         )
         raise typer.Exit(1)
