@@ -1,14 +1,12 @@
 """The metrics-sink interface: the only way the trainer reports anything.
 
 The trainer knows no store or runner. It trains a *pack* of members (member 0..S-1) and calls a
-sink; the runner maps members to jobs, a test keeps everything in memory, and ``roboaux train``
-without a store writes JSON lines. Values may be NaN or +-inf: a diverged run is a result.
+sink; the runner maps members to jobs and attempts in the store, a test keeps everything in
+memory. Values may be NaN or +-inf: a diverged run is a result.
 """
 
 from __future__ import annotations
 
-import json
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,45 +56,3 @@ class MemorySink:
 
     def curve(self, member: int, key: str) -> list[float]:
         return [m[key] for mem, _, m in self.epochs if mem == member and key in m]
-
-
-def _json_float(v: float) -> float | str:
-    # JSON has no NaN/inf; keep them as strings that float() reads back exactly.
-    return v if math.isfinite(v) else str(v)
-
-
-@dataclass
-class JsonlSink:
-    """One JSON object per line; ``float(x)`` restores "nan", "inf" and "-inf"."""
-
-    path: Path
-
-    def _write(self, obj: dict[str, object]) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        with self.path.open("a") as fh:
-            fh.write(json.dumps(obj) + "\n")
-
-    def log_epoch(self, member: int, epoch: int, metrics: Mapping[str, float]) -> None:
-        values = {k: _json_float(float(v)) for k, v in metrics.items()}
-        self._write({"type": "epoch", "member": member, "epoch": epoch, "metrics": values})
-
-    def log_episodes(
-        self, member: int, epoch: int, kind: str, returns: Sequence[float], lengths: Sequence[int]
-    ) -> None:
-        rets = [_json_float(float(r)) for r in returns]
-        self._write(
-            {
-                "type": "episodes",
-                "member": member,
-                "epoch": epoch,
-                "kind": kind,
-                "returns": rets,
-                "lengths": list(lengths),
-            }
-        )
-
-    def member_ended(self, member: int, state: MemberState, epoch: int, reason: str | None) -> None:
-        self._write({"type": "ended", "member": member, "state": state, "epoch": epoch, "reason": reason})
-
-    def checkpointed(self, member: int, epoch: int, path: Path) -> None:
-        self._write({"type": "checkpoint", "member": member, "epoch": epoch, "path": str(path)})
