@@ -20,9 +20,11 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# The main job on a small budget: a smoke-budget training run on HalfCheetah-v5.
+# The main job on a small budget: the thesis' figure-5 study at the smoke budget (72 jobs, about
+# two minutes on 2 cores), into the SQLite store db/roboaux.sqlite, then its figure.
 demo: $(STAMP)
-	$(BIN)/roboaux train --env HalfCheetah-v5 --aux caus --apply both --norm continuous --seed 0 --budget smoke
+	$(BIN)/roboaux study run individual-losses --budget smoke
+	$(BIN)/roboaux report figure5
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

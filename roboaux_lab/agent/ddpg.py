@@ -55,6 +55,9 @@ class TrainBatch:
     mask: Tensor | None
 
 
+HEAD_SEED_OFFSET = 7_919
+
+
 def aux_owners(cfg: RunConfig) -> list[Owner]:
     """The representations the aux losses actually train."""
     if not cfg.aux.losses:
@@ -103,9 +106,12 @@ class PackAgent:
         self.owners = aux_owners(cfg)
         shape = HeadShape(net.width, act_dim, obs_dim, net.width, net.layer_norm)
         self.head_nets: dict[str, FlatParams] = {}  # "<owner>/<loss>" -> head parameters
+        # Heads draw from generators of their own, so that arms with one seed share the actor's and
+        # critic's initialisation and every later noise draw (common random numbers across arms).
+        head_gens = [torch.Generator().manual_seed(g.initial_seed() + HEAD_SEED_OFFSET) for g in gens]
         for owner in self.owners:
             for name, loss in self.losses.items():
-                head = loss.init_head(shape, gens)
+                head = loss.init_head(shape, head_gens)
                 if head is not None:
                     self.head_nets[f"{owner}/{name}"] = FlatParams(head)
         self.heads: dict[str, Params] = {k: h.params for k, h in self.head_nets.items()}

@@ -203,3 +203,14 @@ def test_members_of_a_pack_do_not_touch_each_other() -> None:
     solo.update(TrainBatch(*[v[:1] for v in vars(b).values()]))
     assert torch.equal(ag.critic_net.repr.flat[0], solo.critic_net.repr.flat[0])
     assert torch.isfinite(ag.actor_net.repr.flat[:2]).all()
+
+
+def test_arms_with_one_seed_share_initialisation_and_noise_draws() -> None:
+    # common random numbers: a predict head must not shift the actor's init or noise stream
+    gens = {name: [torch.Generator().manual_seed(3)] for name in ("base", "pred")}
+    base = PackAgent(tiny(), OBS, ACT, gens["base"])
+    pred = PackAgent(tiny(aux__losses=["predict", "caus"]), OBS, ACT, gens["pred"])
+    for k in base.actor:
+        assert torch.equal(base.actor[k], pred.actor[k])
+    assert torch.equal(gens["base"][0].get_state(), gens["pred"][0].get_state())
+    assert pred.heads["actor/predict"]["pred.out.w"].abs().sum() > 0
