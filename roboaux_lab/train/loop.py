@@ -71,6 +71,9 @@ class PackTrainer:
         if len(shared) != 1:
             raise PackError("pack members must differ only in seed")
         self.cfgs, self.cfg, self.sink = cfgs, cfgs[0], sink
+        # Adam's second moments and tiny gradients drift into denormal floats, which x86 runs
+        # ~100x slower: without this an epoch got 60% slower by epoch 4. Deterministic still.
+        torch.set_flush_denormal(True)
         self.workdirs = workdirs
         cfg, n = self.cfg, len(cfgs)
         self.envs = [make_env(cfg.env.id, cfg.env.kwargs) for _ in cfgs]
@@ -105,9 +108,6 @@ class PackTrainer:
 
     def run(self, should_stop: Callable[[], bool] | None = None) -> PackResult:
         torch.set_grad_enabled(True)
-        # Adam's second moments and tiny gradients drift into denormal floats, which x86 runs
-        # ~100x slower: without this an epoch got 60% slower by epoch 4. Deterministic still.
-        torch.set_flush_denormal(True)
         lp = self.cfg.loop
         states = ["interrupted"] * len(self.cfgs)
         while self.epoch < lp.epochs and any(m.active for m in self.members):
