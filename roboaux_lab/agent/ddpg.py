@@ -208,6 +208,8 @@ class PackAgent:
 
     def calibrate(self, b: TrainBatch) -> None:
         """Initial-loss constants, measured once before the first update (spec section 3)."""
+        if not self.owners:  # no aux loss: nothing to measure
+            return
         with torch.no_grad():
             values = self.aux_terms_of(self.owners, b)
         self.norm.calibrate(values)

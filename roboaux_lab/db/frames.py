@@ -197,7 +197,9 @@ def final_scores(
 ) -> pd.DataFrame:
     """The mean of ``key`` over each job's last ``last`` stored epochs.
 
-    A NaN among those epochs makes the score NaN (a diverged run is not silently averaged).
+    A NaN among those epochs makes the score NaN (a diverged run is not silently averaged), except
+    the NaNs before the key first held a number: ``rollout/return_history`` is NaN until the first
+    episode ends, which says nothing about the run.
 
     Returns:
         Columns study, arm, env, seed, job, score, epochs (how many were averaged), last_epoch.
@@ -208,7 +210,12 @@ def final_scores(
     if df.empty:
         return pd.DataFrame({c: pd.Series(dtype=float if c == "score" else object) for c in SCORE_COLUMNS})
     ids = ["study", "arm", "env", "seed", "job"]
-    tail = df.sort_values([*ids, "epoch"], na_position="last").groupby(ids, dropna=False).tail(last)
+    df = df.sort_values([*ids, "epoch"], na_position="last")
+    started = df["value"].notna().astype(int).groupby([df[c] for c in ids], dropna=False).cummax()
+    df = df[started.astype(bool)]
+    if df.empty:
+        return pd.DataFrame({c: pd.Series(dtype=float if c == "score" else object) for c in SCORE_COLUMNS})
+    tail = df.groupby(ids, dropna=False).tail(last)
     g = tail.groupby(ids, dropna=False, sort=True)
     out = g.agg(
         score=("value", lambda v: float(np.mean(v.to_numpy()))),

@@ -145,8 +145,11 @@ def store_name(db: str | None) -> str:
 
 
 def study_hint(study: str, env: str | None = None) -> str:
-    """The command that would produce a study's (or one env's) runs."""
-    return f"roboaux study run {study}" + (f" --env {env}" if env else "")
+    """The command that would produce a study's (or one env's) runs; NAME@BUDGET is NAME run
+    with --budget BUDGET."""
+    name, _, budget = study.partition("@")
+    flags = (f" --budget {budget}" if budget else "") + (f" --env {env}" if env else "")
+    return f"roboaux study run {name}{flags}"
 
 
 class NothingToDraw(ReportError):

@@ -126,3 +126,15 @@ def test_an_empty_store_gives_empty_frames_with_their_columns(store: RunStore) -
     for read in (curves, runs, final_scores, episodes):
         df = read(db=store.url)
         assert df.empty and {"study", "arm", "job"} <= set(df.columns), read.__name__
+
+
+def test_final_scores_skip_the_nans_before_a_key_first_holds_a_number(store: RunStore) -> None:
+    # rollout/return_history is NaN until the first episode ends; a NaN after that still counts
+    store.add_job(make_cfg(), "lead", "arm")
+    (claim,) = store.claim_next("lead", "w", 1, "h")
+    for epoch, v in enumerate([math.nan, math.nan, 2.0, 4.0], start=1):
+        store.log_epoch(claim.attempt_id, epoch, {KEY: v, "other": math.nan if epoch == 4 else 1.0})
+    store.finish_attempt(claim.attempt_id, "succeeded")
+    df = final_scores("lead", key=KEY, last=10, db=store.url)
+    assert df[["score", "epochs", "last_epoch"]].values.tolist() == [[3.0, 2, 4]]
+    assert math.isnan(final_scores("lead", key="other", last=10, db=store.url)["score"].iloc[0])

@@ -180,3 +180,12 @@ def test_each_checkpoint_appends_only_its_epochs_rows(tmp_path: Path) -> None:
 def test_resume_after_the_ring_wrapped(tmp_path: Path) -> None:
     cfg = tiny(loop__epochs=3, ddpg__replay_size=500)  # 400 rows per epoch: wraps in epoch 2
     _resume_matches(cfg, tmp_path, stop_after=2)
+
+
+@pytest.mark.parametrize("norm", ["none", "clip", "initial", "continuous"])
+@pytest.mark.parametrize("losses", [[], ["caus"]])
+def test_every_normaliser_trains_with_and_without_aux(norm: str, losses: list[str]) -> None:
+    # figure 8's grid: each normaliser, each with and without the aux loss
+    sink = MemorySink()
+    assert train_pack([tiny(norm__name=norm, aux__losses=losses, loop__epochs=1)], sink).states == ["succeeded"]
+    assert math.isfinite(sink.epochs[-1][2]["train/loss_critic"])
