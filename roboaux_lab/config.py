@@ -129,8 +129,10 @@ class FidelityConfig:
     """Released code: the critic representation's kernels get L2 twice."""
     legacy_pair_range: bool = False
     """Released code: every batch (aux or not) draws j from [1, N-202] (sampletwice)."""
-    pairs_cross_episodes: bool = False
-    """Allow pairs (j, k) from different episodes, as the released code did."""
+    pairs_same_episode: bool = False
+    """Forbid pairs (j, k) across an episode boundary (mask them out of the pair losses). The text
+    is silent and the code allowed them; on Humanoid, whose early episodes last 20-30 steps, a
+    pair 100-200 steps apart is then never valid and prop, caus and repeat do nothing."""
     legacy_aux_lr_actor: bool = False
     """Released code: the aux step uses the actor's lr for both representations."""
     legacy_initial_norm_shared: bool = False
@@ -181,7 +183,6 @@ PROFILES: dict[str, dict[str, Any]] = {
         "fidelity.legacy_predict_head_only": True,
         "fidelity.legacy_dup_l2": True,
         "fidelity.legacy_pair_range": True,
-        "fidelity.pairs_cross_episodes": True,
         "fidelity.legacy_aux_lr_actor": True,
         "fidelity.legacy_initial_norm_shared": True,
         "fidelity.adam_tf_epsilon": True,

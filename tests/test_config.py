@@ -21,7 +21,7 @@ from roboaux_lab.config import (
     make_config,
 )
 
-LEGACY_NAMED = {"timeout_is_terminal", "pairs_cross_episodes", "adam_tf_epsilon"}
+LEGACY_NAMED = {"timeout_is_terminal", "adam_tf_epsilon"}
 
 
 def _legacy_switches() -> list[str]:
@@ -58,10 +58,13 @@ def test_code_profile_tau_and_quick_budget() -> None:
 
 def test_legacy_switch_list_is_complete() -> None:
     bools = {f.name for f in dataclasses.fields(FidelityConfig) if f.type in (bool, "bool")}
-    # every bool in FidelityConfig is a legacy switch, and the named ones are all there
-    assert set(_legacy_switches()) == bools
+    # every bool in FidelityConfig is a legacy switch but one: forbidding cross-episode pairs is
+    # an option neither the text nor the code had, off in both profiles
+    assert set(_legacy_switches()) == bools - {"pairs_same_episode"}
     assert LEGACY_NAMED <= bools
     assert len(bools) >= 10
+    assert not make_config(profile="code").fidelity.pairs_same_episode
+    assert not make_config(profile="thesis").fidelity.pairs_same_episode
 
 
 def test_code_profile_turns_on_every_legacy_switch() -> None:

@@ -216,7 +216,7 @@ class PackTrainer:
             cfg.aux.pair_min,
             cfg.aux.pair_max,
             legacy_range=cfg.fidelity.legacy_pair_range,
-            cross_episodes=cfg.fidelity.pairs_cross_episodes,
+            cross_episodes=not cfg.fidelity.pairs_same_episode,
         )
         rows = np.arange(len(self.members))[:, None]
         j, k = sample.j, sample.k

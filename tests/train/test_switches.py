@@ -67,7 +67,7 @@ SWITCHES: dict[str, tuple[dict[str, Any], Any]] = {
     "fidelity.legacy_predict_head_only": ({"aux.losses": ["predict"]}, True),
     "fidelity.legacy_dup_l2": ({}, True),
     "fidelity.legacy_pair_range": ({}, True),
-    "fidelity.pairs_cross_episodes": (CAUS, True),
+    "fidelity.pairs_same_episode": (CAUS, True),
     "fidelity.legacy_aux_lr_actor": ({**CAUS, "aux.apply_to": "critic"}, True),
     "fidelity.legacy_initial_norm_shared": ({**CAUS, "norm.name": "initial"}, True),
     "fidelity.adam_tf_epsilon": ({}, True),
