@@ -233,8 +233,10 @@ class PackAgent:
         q = critic_head(self.critic, z_c, b.act)
         td = q - y
         critic_raw = (td * td).mean(-1) + self.critic_l2()
-        # the actor's gradient reaches the critic only through the action: reuse z_c
-        actor_raw = -critic_head(self.critic, z_c, actor(self.actor, b.obs0)).mean(-1)
+        # The actor's loss reaches the critic only through the action: the critic's head runs on
+        # detached weights and z_c, so one backward pass serves both losses without mixing them.
+        frozen = {k: v.detach() for k, v in self.critic_net.head.params.items()}
+        actor_raw = -critic_head(frozen, z_c.detach(), actor(self.actor, b.obs0)).mean(-1)
         critic_loss, actor_loss = self.norm.main(critic_raw), self.norm.main(actor_raw)
         joint_raw: dict[str, Tensor] = {}
         if cfg.aux.update == "joint" and self.owners:
@@ -246,8 +248,9 @@ class PackAgent:
                     actor_loss = actor_loss + aux
                 else:
                     critic_loss = critic_loss + aux
-        g_c, flat_c = self._grads(critic_loss, self.critic_sets)
-        g_a, flat_a = self._grads(actor_loss, self.actor_sets)
+        (g_c, flat_c), (g_a, flat_a) = self._grads_of(
+            [(critic_loss, self.critic_sets), (actor_loss, self.actor_sets)]
+        )
         self.main_opt.step(flat_a + flat_c)  # the optimiser's order: actor sets, then critic
         if record:
             stats.update(
@@ -315,7 +318,25 @@ class PackAgent:
         """Gradients of loss.sum() on ``sets`` as applied (after the normaliser): per tensor and
         laid out as the sets' flat buffers."""
         views = _views(sets)
-        raw = torch.autograd.grad(loss.sum(), views, allow_unused=True)
+        return self._finish(sets, views, torch.autograd.grad(loss.sum(), views, allow_unused=True))
+
+    def _grads_of(
+        self, parts: list[tuple[Tensor, list[FlatParams]]]
+    ) -> list[tuple[list[Tensor], list[Tensor]]]:
+        """:meth:`_grads` of several losses, each reaching only its own sets, from one backward
+        pass of their sum."""
+        views = [_views(sets) for _, sets in parts]
+        total = sum((loss.sum() for loss, _ in parts), torch.zeros(()))
+        raw = torch.autograd.grad(total, [v for vs in views for v in vs], allow_unused=True)
+        out, i = [], 0
+        for (_, sets), vs in zip(parts, views, strict=True):
+            out.append(self._finish(sets, vs, raw[i : i + len(vs)]))
+            i += len(vs)
+        return out
+
+    def _finish(
+        self, sets: list[FlatParams], views: list[Tensor], raw: Any
+    ) -> tuple[list[Tensor], list[Tensor]]:
         grads = self.norm.grads(
             [torch.zeros_like(v) if g is None else g for v, g in zip(views, raw, strict=True)]
         )
