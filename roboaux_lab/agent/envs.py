@@ -8,17 +8,15 @@ wrappers' step counters (TimeLimit).
 
 from __future__ import annotations
 
-import contextlib
 import difflib
-import os
 import pickle
-import sys
 import warnings
-from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from roboaux_lab.quiet import quiet_fds
 
 THESIS_ENVS = ("Ant-v5", "HalfCheetah-v5", "Humanoid-v5", "HumanoidStandup-v5")
 
@@ -34,7 +32,7 @@ def make_env(env_id: str, kwargs: dict[str, Any] | None = None, **extra: Any) ->
         close = sorted(difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.6), reverse=True)
         hint = ", ".join(close) if close else ", ".join(THESIS_ENVS)
         raise EnvError(f"unknown gymnasium env {env_id!r}; did you mean: {hint}") from None
-    with warnings.catch_warnings(), _quiet_fds():
+    with warnings.catch_warnings(), quiet_fds():
         warnings.simplefilter("ignore")
         try:
             # the passive checker costs time every step and holds state a resumed env lacks
@@ -46,24 +44,6 @@ def make_env(env_id: str, kwargs: dict[str, Any] | None = None, **extra: Any) ->
     if not isinstance(env.observation_space, gym.spaces.Box) or len(env.observation_space.shape) != 1:
         raise EnvError(f"env {env_id!r} needs a flat Box observation space")
     return env
-
-
-@contextlib.contextmanager
-def _quiet_fds() -> Iterator[None]:
-    """Silence C-level stdout/stderr: MuJoCo 4 prints a harmless 'settotalmass' warning per env."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, 1)
-        os.dup2(null, 2)
-        yield
-    finally:
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        for fd in (*saved, null):
-            os.close(fd)
 
 
 def env_dims(env: gym.Env[Any, Any]) -> tuple[int, int]:

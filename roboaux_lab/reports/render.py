@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
+from roboaux_lab.quiet import quiet_fds
 from roboaux_lab.reports.errors import ReportError
 from roboaux_lab.reports.frames import THESIS_ENVS
 
@@ -35,7 +36,8 @@ def render_env(env_id: str, *, width: int = WIDTH, height: int = HEIGHT, seed: i
     import gymnasium as gym
 
     try:
-        env = gym.make(env_id, render_mode="rgb_array", width=width, height=height)
+        with quiet_fds():  # MuJoCo 4's harmless 'settotalmass' line per env
+            env = gym.make(env_id, render_mode="rgb_array", width=width, height=height)
     except Exception as e:
         raise ReportError(f"cannot make env {env_id!r}: {_first_line(e)}") from None
     try:
