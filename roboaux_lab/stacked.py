@@ -66,14 +66,6 @@ def is_perturbable(name: str) -> bool:
     return ".ln_" not in name
 
 
-def member_slice(p: Params, s: int) -> Params:
-    return {k: v[s].clone() for k, v in p.items()}
-
-
-def stack_members(ps: list[Params]) -> Params:
-    return {k: torch.stack([q[k] for q in ps]) for k in ps[0]}
-
-
 ALIGN = 16  # floats per AVX-512 register
 
 
@@ -117,6 +109,3 @@ class FlatParams:
         if self._pad is not None:
             parts.append(self._pad)
         return torch.cat(parts, 1)
-
-    def copy(self, requires_grad: bool = False) -> FlatParams:
-        return FlatParams({k: v.detach() for k, v in self.params.items()}, requires_grad)

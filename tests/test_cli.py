@@ -15,8 +15,23 @@ runner = CliRunner()
 
 def test_train_lands_in_the_store_and_a_rerun_finds_it_done(tmp_path: Path) -> None:
     db = f"sqlite:///{tmp_path / 'r.sqlite'}"
-    args = ["train", "--env", "Pendulum-v1", "--aux", "caus", "--budget", "smoke", "--seed", "0", "--seed", "1",
-            "--db", db, "--runs-dir", str(tmp_path / "runs")]
+    args = [
+        "train",
+        "--env",
+        "Pendulum-v1",
+        "--aux",
+        "caus",
+        "--budget",
+        "smoke",
+        "--seed",
+        "0",
+        "--seed",
+        "1",
+        "--db",
+        db,
+        "--runs-dir",
+        str(tmp_path / "runs"),
+    ]
     first = runner.invoke(app, args)
     assert first.exit_code == 0, first.output
     assert "2 succeeded" in first.output
@@ -31,14 +46,17 @@ def test_train_lands_in_the_store_and_a_rerun_finds_it_done(tmp_path: Path) -> N
         assert all(len(st.attempts(h)) == 1 for h in st.job_states("train"))  # nothing ran twice
 
 
-@pytest.mark.parametrize(("args", "message"), [
-    (["--aux", "causs"], "unknown aux loss 'causs'; valid: caus"),
-    (["--env", "HalfCheeta-v5"], "unknown gymnasium env 'HalfCheeta-v5'; did you mean: HalfCheetah-v5"),
-    (["--set", "ddpg.taux=1"], "unknown config key 'ddpg.taux'; valid: ddpg.actor_lr"),
-    (["--set", "ddpg.tau=fast"], "config key 'ddpg.tau' must be a finite number"),
-    (["--budget", "huge"], "unknown budget 'huge'; valid: full, quick, smoke"),
-    (["--norm", "l2"], "unknown normaliser 'l2'; valid: clip, continuous"),
-])
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--aux", "causs"], "unknown aux loss 'causs'; valid: caus"),
+        (["--env", "HalfCheeta-v5"], "unknown gymnasium env 'HalfCheeta-v5'; did you mean: HalfCheetah-v5"),
+        (["--set", "ddpg.taux=1"], "unknown config key 'ddpg.taux'; valid: ddpg.actor_lr"),
+        (["--set", "ddpg.tau=fast"], "config key 'ddpg.tau' must be a finite number"),
+        (["--budget", "huge"], "unknown budget 'huge'; valid: full, quick, smoke"),
+        (["--norm", "l2"], "unknown normaliser 'l2'; valid: clip, continuous"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], message: str) -> None:
     db = tmp_path / "r.sqlite"
     res = runner.invoke(app, ["train", "--budget", "smoke", "--db", f"sqlite:///{db}", *args])

@@ -206,6 +206,13 @@ class PackAgent:
                 out[f"{o}/{name}"] = v
         return out
 
+    def _combined(self, raw: dict[str, Tensor]) -> dict[Owner, Tensor]:
+        """Each owner's aux loss from the raw terms {"<owner>/<loss>": (S,)}."""
+        return {
+            o: combine_aux({k: v for k, v in raw.items() if k.startswith(o + "/")}, self.norm, self.cfg)
+            for o in self.owners
+        }
+
     def calibrate(self, b: TrainBatch) -> None:
         """Initial-loss constants, measured once before the first update (spec section 3)."""
         if not self.owners:  # no aux loss: nothing to measure
@@ -240,14 +247,12 @@ class PackAgent:
         critic_loss, actor_loss = self.norm.main(critic_raw), self.norm.main(actor_raw)
         joint_raw: dict[str, Tensor] = {}
         if cfg.aux.update == "joint" and self.owners:
-            for owner in self.owners:
-                raw = self.aux_terms(owner, b)
-                joint_raw.update(raw)
-                aux = combine_aux(raw, self.norm, cfg)
-                if owner == "actor":
-                    actor_loss = actor_loss + aux
-                else:
-                    critic_loss = critic_loss + aux
+            joint_raw = self.aux_terms_of(self.owners, b)
+            aux = self._combined(joint_raw)
+            if "actor" in aux:
+                actor_loss = actor_loss + aux["actor"]
+            if "critic" in aux:
+                critic_loss = critic_loss + aux["critic"]
         (g_c, flat_c), (g_a, flat_a) = self._grads_of(
             [(critic_loss, self.critic_sets), (actor_loss, self.actor_sets)]
         )
@@ -275,13 +280,7 @@ class PackAgent:
     ) -> dict[str, Tensor]:
         assert self.aux_opt is not None
         raw = self.aux_terms_of(self.owners, b)
-        total = sum(
-            (
-                combine_aux({k: v for k, v in raw.items() if k.startswith(o + "/")}, self.norm, self.cfg)
-                for o in self.owners
-            ),
-            torch.zeros(()),
-        )
+        total = sum(self._combined(raw).values(), torch.zeros(()))
         stats: dict[str, Tensor] = {}
         if diagnose:
             stats.update(self._diagnose(raw, g_a, g_c))

@@ -187,5 +187,7 @@ def test_resume_after_the_ring_wrapped(tmp_path: Path) -> None:
 def test_every_normaliser_trains_with_and_without_aux(norm: str, losses: list[str]) -> None:
     # figure 8's grid: each normaliser, each with and without the aux loss
     sink = MemorySink()
-    assert train_pack([tiny(norm__name=norm, aux__losses=losses, loop__epochs=1)], sink).states == ["succeeded"]
+    assert train_pack([tiny(norm__name=norm, aux__losses=losses, loop__epochs=1)], sink).states == [
+        "succeeded"
+    ]
     assert math.isfinite(sink.epochs[-1][2]["train/loss_critic"])
