@@ -62,6 +62,10 @@ class DDPGConfig:
     noise_adapt_interval: int = 50
     """Train steps between parameter-noise adaptations."""
     adam_eps: float = 1e-8
+    backprop: Literal["manual", "autograd"] = "manual"
+    """How gradients are computed: hand-written backward passes (fast; the aux step only where
+    every loss has an analytic gradient, else autograd) or autograd throughout. Both give the same
+    gradients to float rounding; joint updates and the per-epoch diagnostics use autograd."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -7,7 +7,7 @@ from typing import ClassVar
 from torch import Tensor
 
 from roboaux_lab.losses.base import AUX_LOSSES, AuxBatch, NoHead
-from roboaux_lab.losses.functional import causality
+from roboaux_lab.losses.functional import causality, causality_grad
 
 
 @AUX_LOSSES.register("caus", aliases=("causality",))
@@ -17,3 +17,9 @@ class Causality(NoHead):
     def __call__(self, x: AuxBatch, lam: float) -> Tensor:
         assert x.zk is not None
         return causality(x.z0, x.a, x.r, x.zk, x.ak, x.rk, lam, x.mask)
+
+    def grad(self, x: AuxBatch, lam: float) -> tuple[Tensor, dict[str, Tensor]]:
+        """The loss and its analytic gradient w.r.t. each z it reads."""
+        assert x.zk is not None
+        value, *gs = causality_grad(x.z0, x.a, x.r, x.zk, x.ak, x.rk, lam, x.mask)
+        return value, dict(zip(("z0", "zk"), gs, strict=True))

@@ -7,7 +7,7 @@ from typing import ClassVar
 from torch import Tensor
 
 from roboaux_lab.losses.base import AUX_LOSSES, AuxBatch, NoHead
-from roboaux_lab.losses.functional import proportionality
+from roboaux_lab.losses.functional import proportionality, proportionality_grad
 
 
 @AUX_LOSSES.register("prop", aliases=("proportionality",))
@@ -17,3 +17,9 @@ class Proportionality(NoHead):
     def __call__(self, x: AuxBatch, lam: float) -> Tensor:
         assert x.z1 is not None and x.zk is not None and x.zk1 is not None
         return proportionality(x.z0, x.z1, x.a, x.zk, x.zk1, x.ak, lam, x.mask)
+
+    def grad(self, x: AuxBatch, lam: float) -> tuple[Tensor, dict[str, Tensor]]:
+        """The loss and its analytic gradient w.r.t. each z it reads."""
+        assert x.z1 is not None and x.zk is not None and x.zk1 is not None
+        value, *gs = proportionality_grad(x.z0, x.z1, x.a, x.zk, x.zk1, x.ak, lam, x.mask)
+        return value, dict(zip(("z0", "z1", "zk", "zk1"), gs, strict=True))

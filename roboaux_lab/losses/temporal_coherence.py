@@ -7,7 +7,7 @@ from typing import ClassVar
 from torch import Tensor
 
 from roboaux_lab.losses.base import AUX_LOSSES, AuxBatch, NoHead
-from roboaux_lab.losses.functional import temporal_coherence
+from roboaux_lab.losses.functional import temporal_coherence, temporal_coherence_grad
 
 
 @AUX_LOSSES.register("tc", aliases=("temporal_coherence",))
@@ -17,3 +17,9 @@ class TemporalCoherence(NoHead):
     def __call__(self, x: AuxBatch, lam: float) -> Tensor:
         assert x.z1 is not None
         return temporal_coherence(x.z0, x.z1, x.a, lam)
+
+    def grad(self, x: AuxBatch, lam: float) -> tuple[Tensor, dict[str, Tensor]]:
+        """The loss and its analytic gradient w.r.t. each z it reads."""
+        assert x.z1 is not None
+        value, *gs = temporal_coherence_grad(x.z0, x.z1, x.a, lam)
+        return value, dict(zip(("z0", "z1"), gs, strict=True))

@@ -15,6 +15,7 @@ from roboaux_lab.train.sink import MemorySink
 
 TIMING = ("perf/", "total/duration")
 ALL_AUX = ["tc", "prop", "caus", "repeat", "predict"]
+ROBOTIC = ["tc", "prop", "caus", "repeat"]
 
 
 def curves(sink: MemorySink, member: int) -> list[tuple[int, dict[str, float]]]:
@@ -50,9 +51,12 @@ def test_another_seed_gives_another_curve() -> None:
     assert a.curve(0, "train/loss_critic") != b.curve(0, "train/loss_critic")
 
 
-@pytest.mark.parametrize("profile", ["thesis", "code"])
-def test_a_pack_gives_each_member_its_solo_curve_bit_for_bit(profile: str) -> None:
-    cfgs = [tiny(profile, seed=s, aux__losses=ALL_AUX) for s in (3, 1, 2)]
+@pytest.mark.parametrize(
+    ("profile", "losses"),
+    [("thesis", ALL_AUX), ("code", ALL_AUX), ("thesis", ROBOTIC)],  # ROBOTIC: hand-written aux step
+)
+def test_a_pack_gives_each_member_its_solo_curve_bit_for_bit(profile: str, losses: list[str]) -> None:
+    cfgs = [tiny(profile, seed=s, aux__losses=losses) for s in (3, 1, 2)]
     pack = MemorySink()
     train_pack(cfgs, pack)
     for member, cfg in enumerate(cfgs):

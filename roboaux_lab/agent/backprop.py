@@ -1,0 +1,98 @@
+"""Hand-written forward and backward passes of the stacked networks (``ddpg.backprop = manual``).
+
+At width 64 an update costs per-operation overhead, not arithmetic, and autograd adds its own
+per node (graph records, saved tensors, the engine's traversal). These functions run the same
+layers as :mod:`roboaux_lab.stacked` in ``no_grad`` mode, keep what the backward needs, and
+compute the gradients with the same kernels autograd's formulas use (bmm for the kernels,
+``native_layer_norm_backward``, ``threshold_backward``): the same gradients to float rounding,
+and still member-wise, so a member's bits do not depend on its pack.
+
+``grads`` dicts map parameter names to gradients; a ``None`` dict means "only the input's
+gradient is needed" (the actor's path through the frozen critic head).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from roboaux_lab.stacked import LN_EPS, Params, linear
+
+
+class BlockCache(NamedTuple):
+    x: Tensor
+    h: Tensor
+    xhat: Tensor | None
+    mean: Tensor | None
+    rstd: Tensor | None
+    out: Tensor
+
+
+def block_fwd(p: Params, name: str, x: Tensor) -> tuple[Tensor, BlockCache]:
+    """ReLU(LN(x W + b) * gamma + beta), bit-identical to :func:`roboaux_lab.stacked.block`."""
+    h = linear(x, p[f"{name}.w"], p[f"{name}.b"])
+    g = p.get(f"{name}.ln_g")
+    if g is None:
+        out = torch.relu(h)
+        return out, BlockCache(x, h, None, None, None, out)
+    xhat, mean, rstd = torch.native_layer_norm(h, h.shape[-1:], None, None, LN_EPS)
+    out = torch.relu(torch.addcmul(p[f"{name}.ln_b"], xhat, g))
+    return out, BlockCache(x, h, xhat, mean, rstd, out)
+
+
+def linear_bwd(
+    x: Tensor, w: Tensor, gy: Tensor, grads: dict[str, Tensor] | None, name: str, need_input: bool = True
+) -> Tensor | None:
+    """Backward of y = x W + b for x (S, B, in), W (S, in, out): dL/dx, and dW, db into grads."""
+    one_wide = w.shape[-1] == 1  # the forward's product-and-sum path (see stacked.linear)
+    if grads is not None:
+        grads[f"{name}.b"] = gy.sum(1, keepdim=True)
+        grads[f"{name}.w"] = (x * gy).sum(1).unsqueeze(-1) if one_wide else torch.bmm(x.transpose(1, 2), gy)
+    if not need_input:
+        return None
+    return gy * w.transpose(1, 2) if one_wide else torch.bmm(gy, w.transpose(1, 2))
+
+
+def block_bwd(
+    p: Params, name: str, c: BlockCache, gy: Tensor, grads: dict[str, Tensor] | None, need_input: bool = True
+) -> Tensor | None:
+    gh = torch.ops.aten.threshold_backward(gy, c.out, 0.0)
+    if c.xhat is not None:
+        if grads is not None:
+            grads[f"{name}.ln_g"] = (gh * c.xhat).sum(1, keepdim=True)
+            grads[f"{name}.ln_b"] = gh.sum(1, keepdim=True)
+        gh = torch.ops.aten.native_layer_norm_backward(
+            gh * p[f"{name}.ln_g"], c.h, c.h.shape[-1:], c.mean, c.rstd, None, None, [True, False, False]
+        )[0]
+    return linear_bwd(c.x, p[f"{name}.w"], gh, grads, name, need_input)
+
+
+def representation_fwd(p: Params, x: Tensor) -> tuple[Tensor, list[BlockCache]]:
+    caches = []
+    i = 0
+    while f"repr.{i}.w" in p:
+        x, c = block_fwd(p, f"repr.{i}", x)
+        caches.append(c)
+        i += 1
+    return x, caches
+
+
+def representation_bwd(p: Params, caches: list[BlockCache], gz: Tensor, grads: dict[str, Tensor]) -> None:
+    """Gradients of g's parameters from dL/dz (the observations need none)."""
+    g: Tensor | None = gz
+    for i in reversed(range(len(caches))):
+        assert g is not None
+        g = block_bwd(p, f"repr.{i}", caches[i], g, grads, need_input=i > 0)
+
+
+def slope(fn: object, raw: Tensor) -> tuple[Tensor, Tensor]:
+    """fn(raw) and d fn(raw) / d raw per member, for the normalisers' scalar maps (S,) -> (S,)."""
+    with torch.enable_grad():
+        leaf = raw.detach().requires_grad_(True)
+        out = fn(leaf)  # type: ignore[operator]
+        if out is leaf:
+            return out.detach(), torch.ones_like(raw)
+        (d,) = torch.autograd.grad(out.sum(), leaf)
+    return out.detach(), d
