@@ -7,6 +7,7 @@ tensor, so members never interact (NaN included). Parameters are plain dicts of 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -15,6 +16,18 @@ from torch import Tensor
 
 Params = dict[str, Tensor]
 LN_EPS = 1e-12  # tf.contrib.layers.layer_norm's variance epsilon
+
+
+@functools.cache
+def _const(value: float, dtype: torch.dtype) -> Tensor:
+    return torch.tensor(value, dtype=dtype)
+
+
+def const(value: float, like: Tensor) -> Tensor:
+    """``value`` as a cached 0-d tensor of ``like``'s dtype. An op with a Python float converts it
+    to a tensor every call (~3 us here, as much as the op): at width 64 that is a third of an
+    elementwise op's cost. Never write into the result."""
+    return _const(value, like.dtype)
 
 
 def glorot(fan_in: int, fan_out: int, gens: list[torch.Generator]) -> Tensor:
@@ -69,6 +82,23 @@ def is_perturbable(name: str) -> bool:
 ALIGN = 16  # floats per AVX-512 register
 
 
+def flat_width(params: Params) -> int:
+    """Floats per member of ``params`` laid out flat, padded to a multiple of ALIGN."""
+    total = sum(v[0].numel() for v in params.values())
+    return -(-total // ALIGN) * ALIGN
+
+
+def flat_views(buf: Tensor, shapes: dict[str, tuple[int, ...]]) -> Params:
+    """Views {name: (N, *shape)} into the rows of a flat (N, width) buffer, in layout order."""
+    out: Params = {}
+    off = 0
+    for k, shape in shapes.items():
+        n = math.prod(shape)
+        out[k] = buf[:, off : off + n].view(buf.shape[0], *shape)
+        off += n
+    return out
+
+
 class FlatParams:
     """Stacked parameters living in one (S, P) buffer, P padded to a multiple of 16.
 
@@ -76,19 +106,21 @@ class FlatParams:
     scalar path for the tail, which can round differently; with every member's segment a whole
     number of registers, member s's bits do not depend on how many members share the buffer.
     ``params`` are leaf views into the buffer, so in-place updates of ``flat`` are theirs.
+    ``buf`` (S, P) places the buffer in a larger bank (several networks' layers side by side).
     """
 
-    def __init__(self, params: Params, requires_grad: bool = True) -> None:
+    def __init__(self, params: Params, requires_grad: bool = True, buf: Tensor | None = None) -> None:
         first = next(iter(params.values()))
         self.members = first.shape[0]
         self.shapes = {k: tuple(v.shape[1:]) for k, v in params.items()}
         self.sizes = {k: v[0].numel() for k, v in params.items()}
         total = sum(self.sizes.values())
-        self.width = -(-total // ALIGN) * ALIGN
-        self.flat = torch.zeros(self.members, self.width)
+        self.width = flat_width(params)
+        if buf is not None and tuple(buf.shape) != (self.members, self.width):
+            raise ValueError(f"bank slice {tuple(buf.shape)} != {(self.members, self.width)}")
+        self.flat = torch.zeros(self.members, self.width) if buf is None else buf
         self._pad = torch.zeros(self.members, self.width - total) if self.width > total else None
-        self.params: Params = {}
-        self._views_of(self.flat, self.params)
+        self.params: Params = flat_views(self.flat, self.shapes)
         with torch.no_grad():
             for k, v in params.items():
                 self.params[k].copy_(v)
@@ -96,16 +128,13 @@ class FlatParams:
             for v in self.params.values():
                 v.requires_grad_(True)
 
-    def _views_of(self, buf: Tensor, out: Params) -> None:
-        off = 0
-        for k, shape in self.shapes.items():
-            n = self.sizes[k]
-            out[k] = buf[:, off : off + n].view(self.members, *shape)
-            off += n
-
     def flatten(self, grads: list[Tensor]) -> Tensor:
         """Gradients of ``params`` (in order) laid out like ``flat``, zeros in the padding."""
-        parts = [g.reshape(self.members, -1) for g in grads]
+        parts = [g.reshape(g.shape[0], -1) for g in grads]
         if self._pad is not None:
-            parts.append(self._pad)
+            parts.append(
+                self._pad
+                if parts[0].shape[0] == self.members
+                else self._pad[:1].expand(parts[0].shape[0], -1)
+            )
         return torch.cat(parts, 1)

@@ -43,30 +43,47 @@ def block_fwd(p: Params, name: str, x: Tensor) -> tuple[Tensor, BlockCache]:
 
 
 def linear_bwd(
-    x: Tensor, w: Tensor, gy: Tensor, grads: dict[str, Tensor] | None, name: str, need_input: bool = True
+    x: Tensor,
+    w: Tensor,
+    gy: Tensor,
+    grads: dict[str, Tensor] | None,
+    name: str,
+    need_input: bool = True,
+    rows: int | None = None,
 ) -> Tensor | None:
-    """Backward of y = x W + b for x (S, B, in), W (S, in, out): dL/dx, and dW, db into grads."""
+    """Backward of y = x W + b for x (S, B, in), W (S, in, out): dL/dx, and dW, db into grads.
+
+    ``rows``: only the first rows of the batch count for dW and db (the rest pass through).
+    """
     one_wide = w.shape[-1] == 1  # the forward's product-and-sum path (see stacked.linear)
     if grads is not None:
-        grads[f"{name}.b"] = gy.sum(1, keepdim=True)
-        grads[f"{name}.w"] = (x * gy).sum(1).unsqueeze(-1) if one_wide else torch.bmm(x.transpose(1, 2), gy)
+        xr, gr = (x, gy) if rows is None else (x[:, :rows], gy[:, :rows])
+        grads[f"{name}.b"] = gr.sum(1, keepdim=True)
+        grads[f"{name}.w"] = (xr * gr).sum(1).unsqueeze(-1) if one_wide else torch.bmm(xr.transpose(1, 2), gr)
     if not need_input:
         return None
     return gy * w.transpose(1, 2) if one_wide else torch.bmm(gy, w.transpose(1, 2))
 
 
 def block_bwd(
-    p: Params, name: str, c: BlockCache, gy: Tensor, grads: dict[str, Tensor] | None, need_input: bool = True
+    p: Params,
+    name: str,
+    c: BlockCache,
+    gy: Tensor,
+    grads: dict[str, Tensor] | None,
+    need_input: bool = True,
+    rows: int | None = None,
 ) -> Tensor | None:
     gh = torch.ops.aten.threshold_backward(gy, c.out, 0.0)
     if c.xhat is not None:
         if grads is not None:
-            grads[f"{name}.ln_g"] = (gh * c.xhat).sum(1, keepdim=True)
-            grads[f"{name}.ln_b"] = gh.sum(1, keepdim=True)
+            ghr, xr = (gh, c.xhat) if rows is None else (gh[:, :rows], c.xhat[:, :rows])
+            grads[f"{name}.ln_g"] = (ghr * xr).sum(1, keepdim=True)
+            grads[f"{name}.ln_b"] = ghr.sum(1, keepdim=True)
         gh = torch.ops.aten.native_layer_norm_backward(
             gh * p[f"{name}.ln_g"], c.h, c.h.shape[-1:], c.mean, c.rstd, None, None, [True, False, False]
         )[0]
-    return linear_bwd(c.x, p[f"{name}.w"], gh, grads, name, need_input)
+    return linear_bwd(c.x, p[f"{name}.w"], gh, grads, name, need_input, rows)
 
 
 def representation_fwd(p: Params, x: Tensor) -> tuple[Tensor, list[BlockCache]]:
@@ -85,14 +102,3 @@ def representation_bwd(p: Params, caches: list[BlockCache], gz: Tensor, grads: d
     for i in reversed(range(len(caches))):
         assert g is not None
         g = block_bwd(p, f"repr.{i}", caches[i], g, grads, need_input=i > 0)
-
-
-def slope(fn: object, raw: Tensor) -> tuple[Tensor, Tensor]:
-    """fn(raw) and d fn(raw) / d raw per member, for the normalisers' scalar maps (S,) -> (S,)."""
-    with torch.enable_grad():
-        leaf = raw.detach().requires_grad_(True)
-        out = fn(leaf)  # type: ignore[operator]
-        if out is leaf:
-            return out.detach(), torch.ones_like(raw)
-        (d,) = torch.autograd.grad(out.sum(), leaf)
-    return out.detach(), d

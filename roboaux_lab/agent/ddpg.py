@@ -22,8 +22,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from roboaux_lab.agent import backprop as bp
 from roboaux_lab.agent.adam import StackedAdam
+from roboaux_lab.agent.manual import ManualStep, grad_stats
 from roboaux_lab.agent.networks import (
     actor,
     critic,
@@ -37,7 +37,7 @@ from roboaux_lab.agent.networks import (
 from roboaux_lab.config import Owner, RunConfig
 from roboaux_lab.losses import AUX_LOSSES, NORMALISERS, AuxBatch, AuxLoss, HeadShape, Normaliser
 from roboaux_lab.losses.combine import combine_aux
-from roboaux_lab.stacked import FlatParams, Params, linear
+from roboaux_lab.stacked import FlatParams, Params, flat_views, flat_width
 
 
 @dataclass
@@ -74,17 +74,20 @@ def aux_owners(cfg: RunConfig) -> list[Owner]:
 class Net:
     """One network's parameters as two flat buffers: the representation g and the rest."""
 
-    def __init__(self, params: Params, requires_grad: bool = True) -> None:
-        self.repr = FlatParams({k: v for k, v in params.items() if k.startswith("repr.")}, requires_grad)
-        self.head = FlatParams({k: v for k, v in params.items() if not k.startswith("repr.")}, requires_grad)
+    def __init__(
+        self,
+        params: Params,
+        requires_grad: bool = True,
+        repr_buf: Tensor | None = None,
+        head_buf: Tensor | None = None,
+    ) -> None:
+        self.repr = FlatParams(_repr_part(params), requires_grad, repr_buf)
+        self.head = FlatParams(_head_part(params), requires_grad, head_buf)
         self.params: Params = {**self.repr.params, **self.head.params}
 
     @property
     def parts(self) -> list[FlatParams]:
         return [self.repr, self.head]
-
-    def copy(self) -> Net:
-        return Net({k: v.detach() for k, v in self.params.items()}, requires_grad=False)
 
     def lerp_(self, source: Net, tau: float) -> None:
         """theta' <- (1 - tau) theta' + tau theta, one kernel per buffer."""
@@ -93,14 +96,32 @@ class Net:
                 mine.flat.lerp_(theirs.flat, tau)
 
 
+def _repr_part(p: Params) -> Params:
+    return {k: v for k, v in p.items() if k.startswith("repr.")}
+
+
+def _head_part(p: Params) -> Params:
+    return {k: v for k, v in p.items() if not k.startswith("repr.")}
+
+
 class PackAgent:
     def __init__(self, cfg: RunConfig, obs_dim: int, act_dim: int, gens: list[torch.Generator]) -> None:
         self.cfg = cfg
         net = cfg.net
-        self.actor_net = Net(init_actor(obs_dim, act_dim, net, gens))
-        self.critic_net = Net(init_critic(obs_dim, act_dim, net, gens))
+        a0, c0 = init_actor(obs_dim, act_dim, net, gens), init_critic(obs_dim, act_dim, net, gens)
+        s = len(gens)
+        # Banks: the four representations side by side as [actor', actor, critic, critic'], so
+        # one stacked pass runs all four (targets on s', online on s) and the online pair is one
+        # block for the aux step; each head next to its target ([actor', actor], [critic, critic']).
+        self.repr_bank = torch.zeros(4, s, flat_width(_repr_part(a0)))
+        self.actor_bank = torch.zeros(2, s, flat_width(_head_part(a0)))
+        self.critic_bank = torch.zeros(2, s, flat_width(_head_part(c0)))
+        rb, ab, cb = self.repr_bank, self.actor_bank, self.critic_bank
+        self.actor_net = Net(a0, True, rb[1], ab[1])
+        self.critic_net = Net(c0, True, rb[2], cb[0])
+        self.actor_t_net = Net(a0, False, rb[0], ab[0])
+        self.critic_t_net = Net(c0, False, rb[3], cb[1])
         self.actor, self.critic = self.actor_net.params, self.critic_net.params
-        self.actor_t_net, self.critic_t_net = self.actor_net.copy(), self.critic_net.copy()
         self.actor_t, self.critic_t = self.actor_t_net.params, self.critic_t_net.params
         self.losses: dict[str, AuxLoss] = {n: AUX_LOSSES.get(n)() for n in cfg.aux.losses}
         self.norm: Normaliser = NORMALISERS.get(cfg.norm.name)(cfg)
@@ -133,6 +154,7 @@ class PackAgent:
             and not self.head_nets
             and all(hasattr(lo, "grad") for lo in self.losses.values())
         )
+        self.manual = ManualStep(self)
 
     # --- set-up -------------------------------------------------------------------------------
 
@@ -277,13 +299,13 @@ class PackAgent:
                     "train/q_mean": q.detach().mean(-1),
                 }
             )
-            stats.update(_grad_stats("grads/critic", flat_c, self.critic_sets))
-            stats.update(_grad_stats("grads/actor", flat_a, self.actor_sets))
+            stats.update(grad_stats("grads/critic", flat_c, self.critic_sets))
+            stats.update(grad_stats("grads/actor", flat_a, self.actor_sets))
             stats.update({f"aux/{k}": v.detach() for k, v in joint_raw.items()})
         if self.aux_opt is not None:
             stats.update(self._aux_step(b, record, diagnose, g_a, g_c))
         self._soft_update()
-        stats["finite"] = torch.isfinite(critic_raw) & torch.isfinite(actor_raw)
+        stats["health"] = (critic_raw + actor_raw).detach()  # non-finite iff a loss is
         return stats
 
     def _soft_update(self) -> None:
@@ -291,109 +313,27 @@ class PackAgent:
         self.critic_t_net.lerp_(self.critic_net, self.cfg.ddpg.tau)
 
     def _update_manual(self, b: TrainBatch, record: bool, diagnose: bool) -> dict[str, Tensor]:
-        """:meth:`update` with hand-written backward passes (:mod:`roboaux_lab.agent.backprop`)."""
-        cfg, stats = self.cfg, {}
-        A, C = self.actor, self.critic
-        width = cfg.net.width
-        with torch.no_grad():
-            q1 = critic(self.critic_t, b.obs1, actor(self.actor_t, b.obs1))
-            y = b.rew + (1.0 - b.done) * cfg.ddpg.gamma * q1
-            z_c, tape_c = bp.representation_fwd(C, b.obs0)
-            h, c_h = bp.block_fwd(C, "q.h", torch.cat([z_c, b.act], -1))
-            q = linear(h, C["q.out.w"], C["q.out.b"]).squeeze(-1)
-            td = q - y
-            critic_raw = (td * td).mean(-1) + self.critic_l2()
-            z_a, tape_a = bp.representation_fwd(A, b.obs0)
-            mu = torch.tanh(linear(z_a, A["pi.w"], A["pi.b"]))
-            h_pi, c_pi = bp.block_fwd(C, "q.h", torch.cat([z_c, mu], -1))
-            actor_raw = -linear(h_pi, C["q.out.w"], C["q.out.b"]).squeeze(-1).mean(-1)
-        _, d_c = bp.slope(self.norm.main, critic_raw)
-        _, d_a = bp.slope(self.norm.main, actor_raw)
-        with torch.no_grad():
-            n = td.shape[-1]
-            gc: dict[str, Tensor] = {}
-            g_h = bp.linear_bwd(h, C["q.out.w"], (td * (d_c * (2.0 / n)).unsqueeze(-1)).unsqueeze(-1), gc, "q.out")
-            g_in = bp.block_bwd(C, "q.h", c_h, g_h, gc)
-            assert g_in is not None
-            bp.representation_bwd(C, tape_c, g_in[..., :width], gc)
-            for k, coef in self._l2.items():
-                gc[k] = gc[k] + C[k] * (d_c * coef).view(-1, 1, 1)
-            ga: dict[str, Tensor] = {}
-            g_q = (d_a * (-1.0 / n)).view(-1, 1, 1).expand(-1, n, 1)
-            g_h_pi = bp.linear_bwd(h_pi, C["q.out.w"], g_q, None, "q.out")
-            g_in_pi = bp.block_bwd(C, "q.h", c_pi, g_h_pi, None)
-            assert g_h_pi is not None and g_in_pi is not None
-            g_pre = g_in_pi[..., width:] * (1.0 - mu * mu)
-            g_z_a = bp.linear_bwd(z_a, A["pi.w"], g_pre, ga, "pi")
-            assert g_z_a is not None
-            bp.representation_bwd(A, tape_a, g_z_a, ga)
-            g_c, flat_c = self._finish(self.critic_sets, _views(self.critic_sets), [gc[k] for k in _keys(self.critic_sets)])
-            g_a, flat_a = self._finish(self.actor_sets, _views(self.actor_sets), [ga[k] for k in _keys(self.actor_sets)])
-            self.main_opt.step(flat_a + flat_c)
+        stats, flat_a, flat_c = self.manual.main(b, record)
         if record:
-            stats.update(
-                {"train/loss_critic": critic_raw, "train/loss_actor": actor_raw, "train/q_mean": q.mean(-1)}
-            )
-            stats.update(_grad_stats("grads/critic", flat_c, self.critic_sets))
-            stats.update(_grad_stats("grads/actor", flat_a, self.actor_sets))
+            stats.update(grad_stats("grads/critic", flat_c, self.critic_sets))
+            stats.update(grad_stats("grads/actor", flat_a, self.actor_sets))
         if self.aux_opt is not None:
             if self.manual_aux and not diagnose:
-                stats.update(self._aux_step_manual(b, record))
-            else:
+                stats.update(self.manual.aux(b, record))
+            else:  # the per-term diagnostics need autograd's graph of every term
+                g_a = [
+                    v
+                    for f, g in zip(self.actor_sets, flat_a, strict=True)
+                    for v in flat_views(g, f.shapes).values()
+                ]
+                g_c = [
+                    v
+                    for f, g in zip(self.critic_sets, flat_c, strict=True)
+                    for v in flat_views(g, f.shapes).values()
+                ]
                 stats.update(self._aux_step(b, record, diagnose, g_a, g_c))
         self._soft_update()
-        stats["finite"] = torch.isfinite(critic_raw) & torch.isfinite(actor_raw)
         return stats
-
-    def _aux_step_manual(self, b: TrainBatch, record: bool) -> dict[str, Tensor]:
-        """:meth:`_aux_step` from the losses' analytic dL/dz and a hand-written backward of g."""
-        assert self.aux_opt is not None
-        owners, n = self.owners, len(self.owners)
-        keys = repr_keys(self.critic)
-        with torch.no_grad():
-            p = _cat_params([self.owner_params(o) for o in owners], keys)
-            names = ["z0"] + [k for k in ("z1", "zk", "zk1") if k in self.needs]
-            obs = {"z0": b.obs0, "z1": b.obs1, "zk": b.obsk, "zk1": b.obsk1}
-            x = torch.cat([obs[k] for k in names], 1) if len(names) > 1 else b.obs0
-            z, tape = bp.representation_fwd(p, x.repeat(n, 1, 1) if n > 1 else x)
-            zs = dict(zip(names, z.split(b.obs0.shape[1], 1), strict=True))
-            rep = (lambda t: t.repeat(n, *([1] * (t.dim() - 1)))) if n > 1 else (lambda t: t)
-            data = [rep(t) for t in (b.act, b.actk, b.rew, b.rewk)]
-            mask = rep(b.mask) if b.mask is not None else None
-            x_ = AuxBatch(zs["z0"], zs.get("z1"), zs.get("zk"), zs.get("zk1"), *data, mask, b.obs1, None)
-            raw: dict[str, Tensor] = {}
-            dz: dict[str, dict[str, Tensor]] = {}
-            for name, loss in self.losses.items():
-                value, dz[name] = loss.grad(x_, self.cfg.aux.lam)  # type: ignore[attr-defined]
-                for o, v in zip(owners, value.chunk(n), strict=True):
-                    raw[f"{o}/{name}"] = v
-        coef = self._aux_slopes(raw)
-        with torch.no_grad():
-            gz: dict[str, Tensor] = {}
-            for name, gs in dz.items():
-                c = torch.cat([coef[f"{o}/{name}"] for o in owners]).view(-1, 1, 1)
-                for k, g in gs.items():
-                    gz[k] = g * c if k not in gz else torch.addcmul(gz[k], g, c)
-            g_z = torch.cat([gz.get(k, torch.zeros_like(zs[k])) for k in names], 1) if len(names) > 1 else gz["z0"]
-            grads: dict[str, Tensor] = {}
-            bp.representation_bwd(p, tape, g_z, grads)
-            per_owner = {k: g.chunk(n) if n > 1 else (g,) for k, g in grads.items()}
-            listed = [per_owner[k][owners.index(o)] for o in owners for k in keys]  # the aux sets' order
-            _, flat = self._finish(self.aux_sets, _views(self.aux_sets), listed)
-            self.aux_opt.step(flat)
-        stats: dict[str, Tensor] = {}
-        if record:
-            stats.update({f"aux/{k}": v for k, v in raw.items()})
-            stats.update(_grad_stats("grads/aux", flat, self.aux_sets))
-        return stats
-
-    def _aux_slopes(self, raw: dict[str, Tensor]) -> dict[str, Tensor]:
-        """d(sum of the owners' combined aux losses) / d(each raw term), per member."""
-        with torch.enable_grad():
-            leaves = {k: v.detach().requires_grad_(True) for k, v in raw.items()}
-            total = sum(self._combined(leaves).values(), torch.zeros(()))
-            grads = torch.autograd.grad(total.sum(), list(leaves.values()), allow_unused=True)
-        return {k: torch.zeros_like(v) if g is None else g for (k, v), g in zip(raw.items(), grads, strict=True)}
 
     def _aux_step(
         self, b: TrainBatch, record: bool, diagnose: bool, g_a: list[Tensor], g_c: list[Tensor]
@@ -408,7 +348,7 @@ class PackAgent:
         self.aux_opt.step(flat)
         if record:
             stats.update({f"aux/{k}": v.detach() for k, v in raw.items()})
-            stats.update(_grad_stats("grads/aux", flat, self.aux_sets))
+            stats.update(grad_stats("grads/aux", flat, self.aux_sets))
         return stats
 
     def _diagnose(self, raw: dict[str, Tensor], g_a: list[Tensor], g_c: list[Tensor]) -> dict[str, Tensor]:
@@ -513,13 +453,6 @@ def _views(sets: list[FlatParams]) -> list[Tensor]:
 
 def _flat(ts: list[Tensor]) -> Tensor:
     return torch.cat([t.reshape(t.shape[0], -1) for t in ts], 1)
-
-
-def _grad_stats(prefix: str, flats: list[Tensor], sets: list[FlatParams]) -> dict[str, Tensor]:
-    """mean |g| over the flat gradient (the code's grads/*, figure 8) and its L2 norm, per member."""
-    flat = torch.cat(flats, 1) if len(flats) > 1 else flats[0]
-    count = sum(sum(f.sizes.values()) for f in sets)  # the padding holds zeros
-    return {prefix: flat.abs().sum(1) / count, f"{prefix}_l2": flat.norm(dim=1)}
 
 
 def _slice_tree(obj: Any, s: int) -> Any:

@@ -24,3 +24,12 @@ def combine_aux(raw: dict[str, Tensor], norm: Normaliser, cfg: RunConfig) -> Ten
     if norm.combine == "ratio":
         total = total * (cfg.norm.aux_ratio / len(terms))
     return total
+
+
+def combine_slopes(raw: dict[str, Tensor], norm: Normaliser, cfg: RunConfig) -> dict[str, Tensor | float]:
+    """d combine_aux(raw) / d raw[key] per member: w_k N_k'(L_k), times aux_ratio / n for ratio."""
+    scale = cfg.norm.aux_ratio / len(raw) if norm.combine == "ratio" else 1.0
+    return {
+        key: norm.aux_slope(v, key) * (cfg.aux.weights.get(key.split("/", 1)[1], 1.0) * scale)
+        for key, v in raw.items()
+    }

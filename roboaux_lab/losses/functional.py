@@ -19,20 +19,22 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from roboaux_lab.stacked import const
+
 
 def magnitude(x: Tensor) -> Tensor:
     """m(x) = mean_i x_i^2 over the last (feature) axis: (..., B, D) -> (..., B)."""
-    return (x * x).mean(-1)  # x * x: pow's backward costs three kernels, mul's two
+    return (x * x).sum(-1) * const(1.0 / x.shape[-1], x)  # x * x: pow's backward costs more
 
 
 def similarity(x: Tensor, lam: float = 10.0) -> Tensor:
     """sim(x) = exp(-lam * m(x)): (..., B, D) -> (..., B); 1 for x = 0, -> 0 as |x| grows."""
-    return torch.exp(-lam * magnitude(x))
+    return torch.exp((x * x).sum(-1) * const(-lam / x.shape[-1], x))
 
 
 def _batch_mean(per_sample: Tensor, mask: Tensor | None) -> Tensor:
     if mask is None:
-        return per_sample.mean(-1)
+        return per_sample.sum(-1) * const(1.0 / per_sample.shape[-1], per_sample)
     m = mask.to(per_sample.dtype)
     return (per_sample * m).sum(-1) / m.sum(-1).clamp(min=1.0)
 
@@ -49,7 +51,8 @@ def temporal_coherence(z0: Tensor, z1: Tensor, a: Tensor, lam: float = 10.0) -> 
     """
     dz = z1 - z0
     ma, mdz = magnitude(a), magnitude(dz)
-    return (torch.exp(-lam * mdz) * ma + torch.exp(-lam * ma) * mdz).mean(-1)
+    nl = const(-lam, dz)
+    return _batch_mean(torch.exp(mdz * nl) * ma + torch.exp(ma * nl) * mdz, None)
 
 
 def proportionality(
@@ -113,26 +116,38 @@ def repeatability(
 # sim'(x) = -lam sim(x) 2x / D; w_b = 1/B, or mask_b / max(sum_b mask_b, 1).
 
 
-def _weights(per_sample: Tensor, mask: Tensor | None) -> Tensor | float:
+def _weights(per_sample: Tensor, mask: Tensor | None, scale: float) -> Tensor:
+    """scale * w_b."""
     if mask is None:
-        return 1.0 / per_sample.shape[-1]
+        return const(scale / per_sample.shape[-1], per_sample)
     m = mask.to(per_sample.dtype)
-    return m / m.sum(-1, keepdim=True).clamp(min=1.0)
+    return m * (const(scale, per_sample) / m.sum(-1, keepdim=True).clamp(min=1.0))
 
 
-def temporal_coherence_grad(z0: Tensor, z1: Tensor, a: Tensor, lam: float = 10.0) -> tuple[Tensor, Tensor, Tensor]:
+def temporal_coherence_grad(
+    z0: Tensor, z1: Tensor, a: Tensor, lam: float = 10.0
+) -> tuple[Tensor, Tensor, Tensor]:
     """(L_tc, dL/dz0, dL/dz1): dL/d dz_b = (exp(-lam m(a)) - lam sim(dz) m(a)) 2 dz / (D B)."""
     dz = z1 - z0
     ma, mdz = magnitude(a), magnitude(dz)
-    e_dz, e_a = torch.exp(-lam * mdz), torch.exp(-lam * ma)
-    value = (e_dz * ma + e_a * mdz).mean(-1)
-    g = dz * ((e_a - lam * e_dz * ma) * (2.0 / (dz.shape[-1] * dz.shape[-2]))).unsqueeze(-1)
+    nl = const(-lam, dz)
+    e_dz, e_a = torch.exp(mdz * nl), torch.exp(ma * nl)
+    value = _batch_mean(e_dz * ma + e_a * mdz, None)
+    # (e_a - lam e_dz m(a)) 2 / (D B)
+    c = torch.addcmul(e_a, e_dz, ma, value=-lam) * const(2.0 / (dz.shape[-1] * dz.shape[-2]), dz)
+    g = dz * c.unsqueeze(-1)
     return value, -g, g
 
 
 def proportionality_grad(
-    z0_j: Tensor, z1_j: Tensor, a_j: Tensor, z0_k: Tensor, z1_k: Tensor, a_k: Tensor,
-    lam: float = 10.0, mask: Tensor | None = None,
+    z0_j: Tensor,
+    z1_j: Tensor,
+    a_j: Tensor,
+    z0_k: Tensor,
+    z1_k: Tensor,
+    a_k: Tensor,
+    lam: float = 10.0,
+    mask: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """(L_prop, dL/dz0_j, dL/dz1_j, dL/dz0_k, dL/dz1_k), d = m(dz_k) - m(dz_j):
     dL/d dz_k = w_b 2 d sim(a_k - a_j) 2 dz_k / D, dL/d dz_j = -(same) dz_j / dz_k."""
@@ -140,27 +155,39 @@ def proportionality_grad(
     d = magnitude(dzk) - magnitude(dzj)
     sa = similarity(a_k - a_j, lam)
     per = d * d * sa
-    c = (d * sa * _weights(per, mask) * (4.0 / dzk.shape[-1])).unsqueeze(-1)
+    c = (d * sa * _weights(per, mask, 4.0 / dzk.shape[-1])).unsqueeze(-1)
     gk, gj = dzk * c, dzj * c
     return _batch_mean(per, mask), gj, -gj, -gk, gk
 
 
 def causality_grad(
-    z_j: Tensor, a_j: Tensor, r_j: Tensor, z_k: Tensor, a_k: Tensor, r_k: Tensor,
-    lam: float = 10.0, mask: Tensor | None = None,
+    z_j: Tensor,
+    a_j: Tensor,
+    r_j: Tensor,
+    z_k: Tensor,
+    a_k: Tensor,
+    r_k: Tensor,
+    lam: float = 10.0,
+    mask: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """(L_caus, dL/dz_j, dL/dz_k): dL/dz_k = -w_b lam sim(e) sim(a_k - a_j) (r_k - r_j)^2 2e / D,
     e = z_k - z_j, and dL/dz_j = -dL/dz_k."""
     dr = _flat_r(r_k, a_k) - _flat_r(r_j, a_j)
     e = z_k - z_j
     per = similarity(e, lam) * similarity(a_k - a_j, lam) * (dr * dr)
-    g = e * (per * _weights(per, mask) * (-2.0 * lam / e.shape[-1])).unsqueeze(-1)
+    g = e * (per * _weights(per, mask, -2.0 * lam / e.shape[-1])).unsqueeze(-1)
     return _batch_mean(per, mask), -g, g
 
 
 def repeatability_grad(
-    z0_j: Tensor, z1_j: Tensor, a_j: Tensor, z0_k: Tensor, z1_k: Tensor, a_k: Tensor,
-    lam: float = 10.0, mask: Tensor | None = None,
+    z0_j: Tensor,
+    z1_j: Tensor,
+    a_j: Tensor,
+    z0_k: Tensor,
+    z1_k: Tensor,
+    a_k: Tensor,
+    lam: float = 10.0,
+    mask: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """(L_rep, dL/dz0_j, dL/dz1_j, dL/dz0_k, dL/dz1_k), dd = dz_k - dz_j, e = z0_k - z0_j:
     dL/d dd = w_b sim(e) sim(a) 2 dd / D and dL/de = -w_b lam m(dd) sim(e) sim(a) 2 e / D."""
@@ -169,9 +196,9 @@ def repeatability_grad(
     dist = magnitude(dd)
     s = similarity(e, lam) * similarity(a_k - a_j, lam)
     per = dist * s
-    ws = s * _weights(per, mask) * (2.0 / dd.shape[-1])
+    ws = s * _weights(per, mask, 2.0 / dd.shape[-1])
     g_dd = dd * ws.unsqueeze(-1)
-    g_e = e * (ws * (-lam * dist)).unsqueeze(-1)
+    g_e = e * (ws * dist * const(-lam, dd)).unsqueeze(-1)
     return _batch_mean(per, mask), g_dd - g_e, -g_dd, g_e - g_dd, g_dd
 
 
@@ -187,4 +214,4 @@ def prediction(pred: Tensor, target: Tensor) -> Tensor:
 
 def continuous_normalise(loss: Tensor, eps: float = 1e-5) -> Tensor:
     """L / (stop_gradient(|L|) + eps): value ~ +-1, gradient = grad(L) / (|L| + eps)."""
-    return loss / (loss.detach().abs() + eps)
+    return loss / (loss.detach().abs() + const(eps, loss))

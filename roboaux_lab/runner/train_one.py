@@ -31,27 +31,49 @@ def arm_label(overrides: Mapping[str, Any]) -> str:
     return " ".join(parts) or "defaults"
 
 
-def train_spec(env: str, seeds: list[int], budget: str, profile: str, overrides: Mapping[str, Any],
-               epochs: int | None) -> StudySpec:
+def train_spec(
+    env: str, seeds: list[int], budget: str, profile: str, overrides: Mapping[str, Any], epochs: int | None
+) -> StudySpec:
     arm_overrides = dict(overrides) | ({"loop.epochs": epochs} if epochs is not None else {})
     for s in seeds:  # bad keys, values and names fail here, before any store or process exists
         make_config(profile=profile, budget=budget, overrides={**arm_overrides, "env.id": env, "seed": s})
-    return StudySpec(name=STUDY, source="roboaux train", description="single trainings (roboaux train)",
-                     figures=(), envs=(env,), seeds=tuple(seeds), budget=budget, profile=profile, base={},
-                     arms=(Arm(arm_label(arm_overrides), arm_overrides),), declared_budget=budget)
+    return StudySpec(
+        name=STUDY,
+        source="roboaux train",
+        description="single trainings (roboaux train)",
+        figures=(),
+        envs=(env,),
+        seeds=tuple(seeds),
+        budget=budget,
+        profile=profile,
+        base={},
+        arms=(Arm(arm_label(arm_overrides), arm_overrides),),
+        declared_budget=budget,
+    )
 
 
-def train_command(*, env: str, seeds: list[int], budget: str, epochs: int | None, profile: str,
-                  overrides: dict[str, Any], db: str | None, runs_dir: Path, fresh: bool,
-                  console: Console) -> None:
+def train_command(
+    *,
+    env: str,
+    seeds: list[int],
+    budget: str,
+    epochs: int | None,
+    profile: str,
+    overrides: dict[str, Any],
+    db: str | None,
+    runs_dir: Path,
+    fresh: bool,
+    console: Console,
+) -> None:
     from roboaux_lab.db import resolve_url
     from roboaux_lab.studies.cli import run_in_foreground
 
     spec = train_spec(env, seeds, budget, profile, overrides, epochs)
     if fresh:  # start over from scratch: checkpoints and replay go, stored finished runs stay
         for s in seeds:
-            cfg = make_config(profile=profile, budget=budget, overrides={**spec.arms[0].overrides,
-                                                                       "env.id": env, "seed": s})
+            cfg = make_config(
+                profile=profile, budget=budget, overrides={**spec.arms[0].overrides, "env.id": env, "seed": s}
+            )
             shutil.rmtree(job_dir(runs_dir, cfg), ignore_errors=True)
     options = RunOptions(workers=1, pack=len(seeds), runs_dir=runs_dir)
     run_in_foreground(spec, resolve_url(db), options, console, status_hint="roboaux study status --help")

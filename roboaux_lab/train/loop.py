@@ -404,8 +404,8 @@ class _Acc:
 
     def add(self, stats: dict[str, Tensor]) -> None:
         for k, v in stats.items():
-            if k == "finite":
-                self.ok = v if self.ok is None else self.ok & v
+            if k == "health":  # a sum of the losses: non-finite once any step's loss was
+                self.ok = v if self.ok is None else self.ok + v
             elif k in self.sums:
                 self.sums[k] = self.sums[k] + v
                 self.counts[k] += 1
@@ -416,7 +416,7 @@ class _Acc:
         self.noise.append(d)
 
     def finite(self) -> np.ndarray:
-        return np.ones(self.members, bool) if self.ok is None else self.ok.numpy()
+        return np.ones(self.members, bool) if self.ok is None else torch.isfinite(self.ok).numpy()
 
     def means(self, s: int) -> dict[str, float]:
         out = {k: float(v[s]) / self.counts[k] for k, v in self.sums.items()}

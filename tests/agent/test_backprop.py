@@ -56,11 +56,21 @@ CASES: list[dict[str, Any]] = [
     {"aux__losses": ["tc", "prop", "caus", "repeat"]},
     {"aux__losses": ["caus"], "aux__apply_to": "critic", "norm__name": "none"},
     {"aux__losses": ["tc", "repeat"], "aux__apply_to": "actor", "norm__name": "none"},
-    {"aux__losses": ["prop", "caus"], "norm__name": "clip", "norm__clip_mode": "global", "norm__clip_value": 0.01},
+    {
+        "aux__losses": ["prop", "caus"],
+        "norm__name": "clip",
+        "norm__clip_mode": "global",
+        "norm__clip_value": 0.01,
+    },
     {"aux__losses": ["caus", "tc"], "norm__name": "clip", "norm__clip_value": 0.01},
     {"aux__losses": ["caus", "prop"], "norm__name": "initial"},
     {"aux__losses": ["tc"], "net__layer_norm": False},
-    {"aux__losses": ["repeat"], "net__depth": 3, "fidelity__legacy_dup_l2": True, "aux__weights": {"repeat": 3.0}},
+    {
+        "aux__losses": ["repeat"],
+        "net__depth": 3,
+        "fidelity__legacy_dup_l2": True,
+        "aux__weights": {"repeat": 3.0},
+    },
     {"aux__losses": ["caus"], "norm__main_losses": False, "fidelity__legacy_actor_aux_bug": True},
 ]
 
@@ -104,12 +114,3 @@ def test_block_backward_matches_autograd() -> None:
     assert torch.equal(out, block(p, "l", x))  # the forward is the reference's, bit for bit
     for mine, theirs in zip([gx, *(grads[k] for k in p)], ref, strict=True):
         torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-6)
-
-
-def test_slope_is_the_derivative_of_a_scalar_map() -> None:
-    raw = torch.tensor([2.0, -4.0])
-    value, d = bp.slope(lambda v: v / (v.detach().abs() + 1.0), raw)
-    torch.testing.assert_close(value, torch.tensor([2 / 3, -4 / 5]))
-    torch.testing.assert_close(d, torch.tensor([1 / 3, 1 / 5]))
-    _, ones = bp.slope(lambda v: v, raw)
-    assert torch.equal(ones, torch.ones(2))

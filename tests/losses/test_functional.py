@@ -425,3 +425,69 @@ def test_continuous_normalise_gradient(eps: float) -> None:
     # |L| is a constant (stop-gradient): grad = [27 / (27 + eps), 12 / (8 + eps)]
     # (differentiating through |L| too would give eps / (|L| + eps)^2 * dL/dx instead)
     assert_close(g, t([27 / (27 + eps), 12 / (8 + eps)]))
+
+
+# --- the analytic gradients of ddpg.backprop = manual, against autograd in float64 -------------
+
+
+def _pair_inputs(seed: int, lead: tuple[int, ...] = (2,), b: int = 6, d: int = 4) -> list[Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return (
+        [torch.randn(*lead, b, d, generator=g, dtype=F64) * 0.3 for _ in range(4)]
+        + [torch.randn(*lead, b, 3, generator=g, dtype=F64).tanh() * 0.3 for _ in range(2)]
+        + [torch.randn(*lead, b, generator=g, dtype=F64) for _ in range(2)]
+    )
+
+
+def _check(
+    loss: Callable[..., Tensor], grad: Callable[..., tuple[Tensor, ...]], zs: list[Tensor], rest: dict
+) -> None:  # type: ignore[type-arg]
+    leaves = [z.clone().requires_grad_() for z in zs]
+    value = loss(*leaves, **rest)
+    ref = torch.autograd.grad(value.sum(), leaves)
+    mine_value, *mine = grad(*zs, **rest)
+    assert_close(mine_value, value.detach())
+    for m, r in zip(mine, ref, strict=True):
+        assert r.abs().max() > 0
+        assert_close(m, r)
+
+
+@pytest.mark.parametrize("masked", [False, True])
+def test_analytic_gradients_equal_autograd(masked: bool) -> None:
+    from roboaux_lab.losses import functional as f
+
+    z0j, z1j, z0k, z1k, aj, ak, rj, rk = _pair_inputs(0)
+    mask = (torch.arange(6) % 3 != 0).expand(2, 6) if masked else None
+    m = {"mask": mask, "lam": 3.0}
+    _check(
+        lambda a, b: f.temporal_coherence(a, b, aj, 3.0),
+        lambda a, b: f.temporal_coherence_grad(a, b, aj, 3.0),
+        [z0j, z1j],
+        {},
+    )
+    _check(
+        lambda *z: f.proportionality(z[0], z[1], aj, z[2], z[3], ak, **m),
+        lambda *z: f.proportionality_grad(z[0], z[1], aj, z[2], z[3], ak, **m),
+        [z0j, z1j, z0k, z1k],
+        {},
+    )
+    _check(
+        lambda a, b: f.causality(a, aj, rj, b, ak, rk, **m),
+        lambda a, b: f.causality_grad(a, aj, rj, b, ak, rk, **m),
+        [z0j, z0k],
+        {},
+    )
+    _check(
+        lambda *z: f.repeatability(z[0], z[1], aj, z[2], z[3], ak, **m),
+        lambda *z: f.repeatability_grad(z[0], z[1], aj, z[2], z[3], ak, **m),
+        [z0j, z1j, z0k, z1k],
+        {},
+    )
+
+
+def test_analytic_gradient_of_a_fully_masked_batch_is_zero() -> None:
+    from roboaux_lab.losses.functional import causality_grad
+
+    z0j, _, z0k, _, aj, ak, rj, rk = _pair_inputs(1)
+    value, gj, gk = causality_grad(z0j, aj, rj, z0k, ak, rk, mask=torch.zeros(2, 6, dtype=torch.bool))
+    assert torch.equal(value, torch.zeros(2, dtype=F64)) and not gj.any() and not gk.any()

@@ -299,3 +299,60 @@ def test_combine_single_term() -> None:
     n, cfg = _norm_and_cfg("clip")
     # 0.5 * 2 / 1
     assert_close(combine_aux({"actor/tc": t([2.0])}, n, cfg), t([1.0]))
+
+
+# --- slopes: what the hand-written backward passes scale by ------------------------------------
+
+
+def test_slope_of_is_the_derivative_of_a_scalar_map() -> None:
+    from roboaux_lab.losses.normalisers.base import slope_of
+
+    d = slope_of(lambda v: v / (v.detach().abs() + 1.0), t([2.0, -4.0]))
+    assert_close(d, t([1 / 3, 1 / 5]))
+    assert slope_of(lambda v: v, t([2.0])) == 1.0  # the identity needs no graph
+
+
+@pytest.mark.parametrize("name", ["none", "clip", "initial", "continuous"])
+@pytest.mark.parametrize("main_losses", [True, False])
+def test_each_normalisers_slopes_are_the_derivatives_of_its_maps(name: str, main_losses: bool) -> None:
+    from roboaux_lab.losses.normalisers.base import slope_of
+
+    n = build(name, norm__main_losses=main_losses, norm__eps=0.5)
+    loss = t([2.0, -4.0])
+    if n.needs_calibration:
+        n.calibrate({"critic/caus": t([0.5, 4.0]), "actor/caus": t([2.0, 8.0])})
+    for key in ("critic/caus", "actor/caus"):
+        expected = slope_of(lambda v, key=key: n.aux(v, key), loss)  # type: ignore[misc]
+        assert_close(
+            torch.as_tensor(n.aux_slope(loss, key), dtype=F64).expand(2),
+            torch.as_tensor(expected, dtype=F64).expand(2),
+        )
+    expected_main = slope_of(n.main, loss)
+    assert_close(
+        torch.as_tensor(n.main_slope(loss), dtype=F64).expand(2),
+        torch.as_tensor(expected_main, dtype=F64).expand(2),
+    )
+    if name == "continuous":  # by hand: 1 / (|L| + eps)
+        assert_close(n.aux_slope(loss, "critic/caus"), t([1 / 2.5, 1 / 4.5]))
+
+
+def test_combine_slopes_weigh_and_average_like_combine_aux() -> None:
+    from roboaux_lab.losses.combine import combine_slopes
+
+    cfg = cfg_of(
+        norm__name="continuous",
+        norm__aux_ratio=0.5,
+        norm__eps=0.5,
+        aux__losses=["caus", "tc"],
+        aux__weights={"tc": 3.0},
+    )
+    n = NORMALISERS.get("continuous")(cfg)  # type: ignore[call-arg]
+    raw = {"critic/caus": t([2.0]), "critic/tc": t([-1.0])}
+    slopes = combine_slopes(raw, n, cfg)
+    # ratio: 0.5 * (N(caus) + 3 N(tc)) / 2, N' = 1 / (|L| + 0.5)
+    assert_close(slopes["critic/caus"], t([0.25 / 2.5]))
+    assert_close(slopes["critic/tc"], t([0.75 / 1.5]))
+    leaves = {k: v.clone().requires_grad_() for k, v in raw.items()}
+    grads = torch.autograd.grad(combine_aux(leaves, n, cfg).sum(), list(leaves.values()))
+    for g, key in zip(grads, raw, strict=True):
+        assert_close(slopes[key], g)

@@ -8,8 +8,10 @@ branches).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, ClassVar, Literal, Protocol
 
+import torch
 from torch import Tensor
 
 from roboaux_lab.config import RunConfig
@@ -28,6 +30,12 @@ class Normaliser(Protocol):
 
     def grads(self, grads: list[Tensor]) -> list[Tensor]:
         """The gradient of one optimiser step (each tensor (S, ...)), as it is applied."""
+
+    def main_slope(self, loss: Tensor) -> Tensor | float:
+        """d main(L) / dL per member (the hand-written backward passes scale by it)."""
+
+    def aux_slope(self, loss: Tensor, key: str) -> Tensor | float:
+        """d aux(L, key) / dL per member."""
 
     def calibrate(self, values: dict[str, Tensor]) -> None:
         """Measure constants once before training (``needs_calibration``)."""
@@ -52,6 +60,14 @@ class Stateless:
     def grads(self, grads: list[Tensor]) -> list[Tensor]:
         return grads
 
+    # Derived from main and aux by autograd, so an override of either stays right; normalisers
+    # with a closed form override these too (tested against this).
+    def main_slope(self, loss: Tensor) -> Tensor | float:
+        return slope_of(self.main, loss)
+
+    def aux_slope(self, loss: Tensor, key: str) -> Tensor | float:
+        return slope_of(lambda v: self.aux(v, key), loss)
+
     def calibrate(self, values: dict[str, Tensor]) -> None:
         return None
 
@@ -60,6 +76,17 @@ class Stateless:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         return None
+
+
+def slope_of(fn: Callable[[Tensor], Tensor], loss: Tensor) -> Tensor | float:
+    """d fn(L) / dL per member for a map (S,) -> (S,) acting per member; 1.0 for the identity."""
+    with torch.enable_grad():
+        leaf = loss.detach().requires_grad_(True)
+        out = fn(leaf)
+        if out is leaf:
+            return 1.0
+        (d,) = torch.autograd.grad(out.sum(), leaf)
+    return d
 
 
 NORMALISERS: Registry[type[Normaliser]] = Registry("normaliser")

@@ -13,6 +13,7 @@ from torch import Tensor
 
 from roboaux_lab.losses.functional import continuous_normalise
 from roboaux_lab.losses.normalisers.base import NORMALISERS, Stateless
+from roboaux_lab.stacked import const
 
 
 @NORMALISERS.register("continuous", aliases=("cont_norm",))
@@ -24,3 +25,10 @@ class ContinuousNorm(Stateless):
 
     def aux(self, loss: Tensor, key: str) -> Tensor:
         return continuous_normalise(loss, self.cfg.norm.eps)
+
+    def main_slope(self, loss: Tensor) -> Tensor | float:
+        return self.aux_slope(loss, "") if self.cfg.norm.main_losses else 1.0
+
+    def aux_slope(self, loss: Tensor, key: str) -> Tensor | float:
+        """d/dL [L / (sg(|L|) + eps)] = 1 / (|L| + eps)."""
+        return (loss.detach().abs() + const(self.cfg.norm.eps, loss)).reciprocal()

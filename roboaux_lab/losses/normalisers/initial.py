@@ -39,6 +39,12 @@ class InitialNorm(Stateless):
             raise RuntimeError("initial normaliser used before calibrate()")
         return loss / self.constants[self._key(key)]
 
+    def aux_slope(self, loss: Tensor, key: str) -> Tensor | float:
+        """d/dL [L / c_k] = 1 / c_k."""
+        if not self.constants:
+            raise RuntimeError("initial normaliser used before calibrate()")
+        return self.constants[self._key(key)].reciprocal()
+
     def state_dict(self) -> dict[str, Any]:
         return {"constants": dict(self.constants)}
 
