@@ -213,7 +213,7 @@ def _rows(p: Params, a: int, b: int | None = None) -> Params:
 
 
 def _cache_rows(c: bp.BlockCache, a: int, b: int) -> bp.BlockCache:
-    return bp.BlockCache(*(None if t is None else t[a:b] for t in c))  # type: ignore[arg-type]
+    return type(c)(*(None if t is None else t[a:b] for t in c))
 
 
 def _coefficients(f: FlatParams, l2: dict[str, float]) -> Tensor | None:
