@@ -26,8 +26,8 @@ from torch import Tensor
 
 from roboaux_lab.agent import backprop as bp
 from roboaux_lab.agent.networks import repr_keys
-from roboaux_lab.losses import AuxBatch
 from roboaux_lab.losses.combine import combine_slopes
+from roboaux_lab.losses.functional import Coefs, PairTerms, add_coefs, z_grads
 from roboaux_lab.losses.normalisers.base import Stateless
 from roboaux_lab.stacked import FlatParams, Params, const, flat_views, linear
 
@@ -153,7 +153,7 @@ class ManualStep:
             z, tape = bp.representation_fwd(self.owner_repr, x.repeat(k, 1, 1) if k > 1 else x)
             # owners on a leading axis (k, S, ...): the batch data broadcast over it, unrepeated
             zs = dict(zip(names, z.view(k, s, *z.shape[1:]).split(b.obs0.shape[1], 2), strict=True))
-            x_ = AuxBatch(
+            t = PairTerms(
                 zs["z0"],
                 zs.get("z1"),
                 zs.get("zk"),
@@ -162,14 +162,13 @@ class ManualStep:
                 b.actk,
                 b.rew,
                 b.rewk,
+                ag.cfg.aux.lam,
                 b.mask,
-                b.obs1,
-                None,
             )
             raw: dict[str, Tensor] = {}
-            dz: dict[str, dict[str, Tensor]] = {}
+            coefs: dict[str, Coefs] = {}
             for name, loss in ag.losses.items():
-                value, dz[name] = loss.grad(x_, ag.cfg.aux.lam)  # type: ignore[attr-defined]
+                value, coefs[name] = loss.grad(t)  # type: ignore[attr-defined]
                 for i, o in enumerate(owners):
                     raw[f"{o}/{name}"] = value[i]
             slopes = {
@@ -178,11 +177,10 @@ class ManualStep:
                 )
                 for o in owners
             }
-            gz: dict[str, Tensor] = {}
-            for name, grads in dz.items():
-                c = _stack([slopes[o][f"{o}/{name}"] for o in owners], s).view(k, s, 1, 1)
-                for zname, g in grads.items():
-                    gz[zname] = g * c if zname not in gz else torch.addcmul(gz[zname], g, c)
+            total: Coefs = {}
+            for name, c in coefs.items():
+                add_coefs(total, c, _stack([slopes[o][f"{o}/{name}"] for o in owners], s).view(k, s, 1))
+            gz = z_grads(t, total)
             parts = [gz[zname] if zname in gz else torch.zeros_like(zs[zname]) for zname in names]
             g_z = (torch.cat(parts, 2) if len(parts) > 1 else parts[0]).view(z.shape)
             g_r: dict[str, Tensor] = {}

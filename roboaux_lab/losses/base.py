@@ -56,9 +56,10 @@ class AuxLoss(Protocol):
 
     def init_head(self, shape: HeadShape, gens: list[torch.Generator]) -> Params | None: ...
 
-    # Optional: ``grad(x, lam) -> (loss (S,), {"z0": dL/dz0, ...})``, the analytic gradient
-    # w.r.t. the z the loss reads. With it the aux step runs without autograd
-    # (``ddpg.backprop = manual``); a loss without it (predict) makes the step use autograd.
+    # Optional: ``grad(t: PairTerms) -> (loss (S,), coefficients)``, the analytic gradient as
+    # per-sample coefficients on the batch's shared differences (see functional.PairTerms).
+    # With it the aux step runs without autograd (``ddpg.backprop = manual``); a loss without
+    # it (predict) makes the step use autograd.
 
 
 class NoHead:

@@ -7,7 +7,7 @@ from typing import ClassVar
 from torch import Tensor
 
 from roboaux_lab.losses.base import AUX_LOSSES, AuxBatch, NoHead
-from roboaux_lab.losses.functional import causality, causality_grad
+from roboaux_lab.losses.functional import Coefs, PairTerms, causality, causality_coefs
 
 
 @AUX_LOSSES.register("caus", aliases=("causality",))
@@ -18,8 +18,6 @@ class Causality(NoHead):
         assert x.zk is not None
         return causality(x.z0, x.a, x.r, x.zk, x.ak, x.rk, lam, x.mask)
 
-    def grad(self, x: AuxBatch, lam: float) -> tuple[Tensor, dict[str, Tensor]]:
-        """The loss and its analytic gradient w.r.t. each z it reads."""
-        assert x.zk is not None
-        value, *gs = causality_grad(x.z0, x.a, x.r, x.zk, x.ak, x.rk, lam, x.mask)
-        return value, dict(zip(("z0", "zk"), gs, strict=True))
+    def grad(self, t: PairTerms) -> tuple[Tensor, Coefs]:
+        """The loss and its gradient as coefficients on the batch's shared differences."""
+        return causality_coefs(t)

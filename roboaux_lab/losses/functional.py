@@ -16,6 +16,9 @@ no valid pair gives 0.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+
 import torch
 from torch import Tensor
 
@@ -112,31 +115,162 @@ def repeatability(
 
 
 # --- analytic gradients (ddpg.backprop = manual) --------------------------------------------
-# Each returns the loss and its gradient w.r.t. its z inputs, with m'(x) = 2x / D and
-# sim'(x) = -lam sim(x) 2x / D; w_b = 1/B, or mask_b / max(sum_b mask_b, 1).
+# The losses read z only through three differences of one batch, dz_j = z1_j - z0_j,
+# dz_k = z1_k - z0_k and e = z0_k - z0_j, so each loss gives its gradient as per-sample
+# coefficients on them: dL/d t = sum_u u * C[(t, u)][..., None] for t, u in {dz_j, dz_k, e}.
+# The differences, their magnitudes and sim(a_k - a_j) are computed once for all losses
+# (PairTerms), and the full-size work is a handful of multiply-adds (z_grads). With
+# m'(x) = 2x / D and sim'(x) = -lam sim(x) 2x / D; w_b = 1/B, or mask_b / max(sum_b mask_b, 1).
+
+Coefs = dict[tuple[str, str], Tensor]
 
 
-def _weights(per_sample: Tensor, mask: Tensor | None, scale: float) -> Tensor:
-    """scale * w_b."""
-    if mask is None:
-        return const(scale / per_sample.shape[-1], per_sample)
-    m = mask.to(per_sample.dtype)
-    return m * (const(scale, per_sample) / m.sum(-1, keepdim=True).clamp(min=1.0))
+class PairTerms:
+    """What the losses share on one batch; z (..., B, D) as in AuxBatch, computed on first use."""
+
+    def __init__(
+        self,
+        z0: Tensor,
+        z1: Tensor | None,
+        zk: Tensor | None,
+        zk1: Tensor | None,
+        a: Tensor,
+        ak: Tensor,
+        r: Tensor,
+        rk: Tensor,
+        lam: float,
+        mask: Tensor | None,
+    ) -> None:
+        self.z0, self.z1, self.zk, self.zk1 = z0, z1, zk, zk1
+        self.a, self.ak, self.r, self.rk, self.lam, self.mask = a, ak, r, rk, lam, mask
+        self.dim, self.batch = z0.shape[-1], z0.shape[-2]
+
+    @functools.cached_property
+    def dz_j(self) -> Tensor:
+        assert self.z1 is not None
+        return self.z1 - self.z0
+
+    @functools.cached_property
+    def dz_k(self) -> Tensor:
+        assert self.zk is not None and self.zk1 is not None
+        return self.zk1 - self.zk
+
+    @functools.cached_property
+    def e(self) -> Tensor:
+        assert self.zk is not None
+        return self.zk - self.z0
+
+    @functools.cached_property
+    def m_dz_j(self) -> Tensor:
+        return magnitude(self.dz_j)
+
+    @functools.cached_property
+    def m_dz_k(self) -> Tensor:
+        return magnitude(self.dz_k)
+
+    @functools.cached_property
+    def sim_e(self) -> Tensor:
+        return similarity(self.e, self.lam)
+
+    @functools.cached_property
+    def sim_a(self) -> Tensor:
+        """sim(a_k - a_j)."""
+        return similarity(self.ak - self.a, self.lam)
+
+    def weights(self, like: Tensor, scale: float) -> Tensor:
+        """scale * w_b."""
+        if self.mask is None:
+            return const(scale / self.batch, like)
+        m = self.mask.to(like.dtype)
+        return m * (const(scale, like) / m.sum(-1, keepdim=True).clamp(min=1.0))
+
+    def mean(self, per_sample: Tensor) -> Tensor:
+        return _batch_mean(per_sample, self.mask)
 
 
-def temporal_coherence_grad(
-    z0: Tensor, z1: Tensor, a: Tensor, lam: float = 10.0
-) -> tuple[Tensor, Tensor, Tensor]:
-    """(L_tc, dL/dz0, dL/dz1): dL/d dz_b = (exp(-lam m(a)) - lam sim(dz) m(a)) 2 dz / (D B)."""
-    dz = z1 - z0
-    ma, mdz = magnitude(a), magnitude(dz)
-    nl = const(-lam, dz)
-    e_dz, e_a = torch.exp(mdz * nl), torch.exp(ma * nl)
-    value = _batch_mean(e_dz * ma + e_a * mdz, None)
-    # (e_a - lam e_dz m(a)) 2 / (D B)
-    c = torch.addcmul(e_a, e_dz, ma, value=-lam) * const(2.0 / (dz.shape[-1] * dz.shape[-2]), dz)
-    g = dz * c.unsqueeze(-1)
-    return value, -g, g
+def temporal_coherence_coefs(t: PairTerms) -> tuple[Tensor, Coefs]:
+    """L_tc and C[(dz_j, dz_j)] = (exp(-lam m(a)) - lam sim(dz) m(a)) 2 / (D B) (no mask)."""
+    ma = magnitude(t.a)
+    nl = const(-t.lam, ma)
+    e_dz, e_a = torch.exp(t.m_dz_j * nl), torch.exp(ma * nl)
+    value = _batch_mean(e_dz * ma + e_a * t.m_dz_j, None)
+    c = torch.addcmul(e_a, e_dz, ma, value=-t.lam) * const(2.0 / (t.dim * t.batch), ma)
+    return value, {("dz_j", "dz_j"): c}
+
+
+def proportionality_coefs(t: PairTerms) -> tuple[Tensor, Coefs]:
+    """L_prop and, with d = m(dz_k) - m(dz_j), C[(dz_k, dz_k)] = -C[(dz_j, dz_j)] = 4 w d sim(a) / D."""
+    d = t.m_dz_k - t.m_dz_j
+    ds = d * t.sim_a
+    c = ds * t.weights(d, 4.0 / t.dim)
+    return t.mean(ds * d), {("dz_k", "dz_k"): c, ("dz_j", "dz_j"): -c}
+
+
+def causality_coefs(t: PairTerms) -> tuple[Tensor, Coefs]:
+    """L_caus and C[(e, e)] = -2 lam w sim(e) sim(a) (r_k - r_j)^2 / D."""
+    dr = _flat_r(t.rk, t.ak) - _flat_r(t.r, t.a)
+    per = t.sim_e * t.sim_a * (dr * dr)
+    return t.mean(per), {("e", "e"): per * t.weights(per, -2.0 * t.lam / t.dim)}
+
+
+def repeatability_coefs(t: PairTerms) -> tuple[Tensor, Coefs]:
+    """L_rep and, with dd = dz_k - dz_j, s = sim(e) sim(a), c = 2 w s / D: dL/d dd = c dd
+    (so C[(dz_k, dz_k)] = C[(dz_j, dz_j)] = c, C[(dz_k, dz_j)] = C[(dz_j, dz_k)] = -c) and
+    C[(e, e)] = -lam m(dd) c."""
+    dist = magnitude(t.dz_k - t.dz_j)
+    s = t.sim_e * t.sim_a
+    c = s * t.weights(s, 2.0 / t.dim)
+    nc = -c
+    coefs = {("dz_k", "dz_k"): c, ("dz_j", "dz_j"): c, ("dz_k", "dz_j"): nc, ("dz_j", "dz_k"): nc}
+    coefs[("e", "e")] = c * dist * const(-t.lam, c)
+    return t.mean(dist * s), coefs
+
+
+def add_coefs(total: Coefs, coefs: Coefs, scale: Tensor | None = None) -> None:
+    """total += scale * coefs, per key (scale (..., 1) broadcasts over the batch)."""
+    for key, c in coefs.items():
+        if scale is not None:
+            total[key] = c * scale if key not in total else torch.addcmul(total[key], c, scale)
+        else:
+            total[key] = c if key not in total else total[key] + c
+
+
+def z_grads(t: PairTerms, coefs: Coefs) -> dict[str, Tensor]:
+    """dL/dz for z0, z1, zk, zk1 (those the coefficients reach) from summed coefficients."""
+    basis = {"dz_j": lambda: t.dz_j, "dz_k": lambda: t.dz_k, "e": lambda: t.e}
+    g: dict[str, Tensor] = {}
+    for (target, u), c in coefs.items():
+        term_u = basis[u]()
+        col = c.unsqueeze(-1)
+        g[target] = term_u * col if target not in g else torch.addcmul(g[target], term_u, col)
+    out: dict[str, Tensor] = {}
+    if "dz_j" in g:
+        out["z1"] = g["dz_j"]
+    if "dz_k" in g:
+        out["zk1"] = g["dz_k"]
+    z0 = [-g["dz_j"]] if "dz_j" in g else []
+    if "e" in g:
+        out["zk"] = g["e"] - g["dz_k"] if "dz_k" in g else g["e"]
+        z0 = [z0[0] - g["e"]] if z0 else [-g["e"]]
+    elif "dz_k" in g:
+        out["zk"] = -g["dz_k"]
+    if z0:
+        out["z0"] = z0[0]
+    return out
+
+
+def _grads_of(
+    loss: Callable[[PairTerms], tuple[Tensor, Coefs]], t: PairTerms, names: tuple[str, ...]
+) -> tuple[Tensor, ...]:
+    value, coefs = loss(t)
+    g = z_grads(t, coefs)
+    return (value, *(g.get(n, torch.zeros_like(t.z0)) for n in names))
+
+
+def temporal_coherence_grad(z0: Tensor, z1: Tensor, a: Tensor, lam: float = 10.0) -> tuple[Tensor, ...]:
+    """(L_tc, dL/dz0, dL/dz1)."""
+    t = PairTerms(z0, z1, None, None, a, a, a, a, lam, None)
+    return _grads_of(temporal_coherence_coefs, t, ("z0", "z1"))
 
 
 def proportionality_grad(
@@ -148,16 +282,10 @@ def proportionality_grad(
     a_k: Tensor,
     lam: float = 10.0,
     mask: Tensor | None = None,
-) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-    """(L_prop, dL/dz0_j, dL/dz1_j, dL/dz0_k, dL/dz1_k), d = m(dz_k) - m(dz_j):
-    dL/d dz_k = w_b 2 d sim(a_k - a_j) 2 dz_k / D, dL/d dz_j = -(same) dz_j / dz_k."""
-    dzj, dzk = z1_j - z0_j, z1_k - z0_k
-    d = magnitude(dzk) - magnitude(dzj)
-    sa = similarity(a_k - a_j, lam)
-    per = d * d * sa
-    c = (d * sa * _weights(per, mask, 4.0 / dzk.shape[-1])).unsqueeze(-1)
-    gk, gj = dzk * c, dzj * c
-    return _batch_mean(per, mask), gj, -gj, -gk, gk
+) -> tuple[Tensor, ...]:
+    """(L_prop, dL/dz0_j, dL/dz1_j, dL/dz0_k, dL/dz1_k)."""
+    t = PairTerms(z0_j, z1_j, z0_k, z1_k, a_j, a_k, a_j, a_k, lam, mask)
+    return _grads_of(proportionality_coefs, t, ("z0", "z1", "zk", "zk1"))
 
 
 def causality_grad(
@@ -169,14 +297,10 @@ def causality_grad(
     r_k: Tensor,
     lam: float = 10.0,
     mask: Tensor | None = None,
-) -> tuple[Tensor, Tensor, Tensor]:
-    """(L_caus, dL/dz_j, dL/dz_k): dL/dz_k = -w_b lam sim(e) sim(a_k - a_j) (r_k - r_j)^2 2e / D,
-    e = z_k - z_j, and dL/dz_j = -dL/dz_k."""
-    dr = _flat_r(r_k, a_k) - _flat_r(r_j, a_j)
-    e = z_k - z_j
-    per = similarity(e, lam) * similarity(a_k - a_j, lam) * (dr * dr)
-    g = e * (per * _weights(per, mask, -2.0 * lam / e.shape[-1])).unsqueeze(-1)
-    return _batch_mean(per, mask), -g, g
+) -> tuple[Tensor, ...]:
+    """(L_caus, dL/dz_j, dL/dz_k)."""
+    t = PairTerms(z_j, None, z_k, None, a_j, a_k, r_j, r_k, lam, mask)
+    return _grads_of(causality_coefs, t, ("z0", "zk"))
 
 
 def repeatability_grad(
@@ -188,18 +312,10 @@ def repeatability_grad(
     a_k: Tensor,
     lam: float = 10.0,
     mask: Tensor | None = None,
-) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-    """(L_rep, dL/dz0_j, dL/dz1_j, dL/dz0_k, dL/dz1_k), dd = dz_k - dz_j, e = z0_k - z0_j:
-    dL/d dd = w_b sim(e) sim(a) 2 dd / D and dL/de = -w_b lam m(dd) sim(e) sim(a) 2 e / D."""
-    dd = (z1_k - z0_k) - (z1_j - z0_j)
-    e = z0_k - z0_j
-    dist = magnitude(dd)
-    s = similarity(e, lam) * similarity(a_k - a_j, lam)
-    per = dist * s
-    ws = s * _weights(per, mask, 2.0 / dd.shape[-1])
-    g_dd = dd * ws.unsqueeze(-1)
-    g_e = e * (ws * dist * const(-lam, dd)).unsqueeze(-1)
-    return _batch_mean(per, mask), g_dd - g_e, -g_dd, g_e - g_dd, g_dd
+) -> tuple[Tensor, ...]:
+    """(L_rep, dL/dz0_j, dL/dz1_j, dL/dz0_k, dL/dz1_k)."""
+    t = PairTerms(z0_j, z1_j, z0_k, z1_k, a_j, a_k, a_j, a_k, lam, mask)
+    return _grads_of(repeatability_coefs, t, ("z0", "z1", "zk", "zk1"))
 
 
 def prediction(pred: Tensor, target: Tensor) -> Tensor:

@@ -7,7 +7,7 @@ from typing import ClassVar
 from torch import Tensor
 
 from roboaux_lab.losses.base import AUX_LOSSES, AuxBatch, NoHead
-from roboaux_lab.losses.functional import proportionality, proportionality_grad
+from roboaux_lab.losses.functional import Coefs, PairTerms, proportionality, proportionality_coefs
 
 
 @AUX_LOSSES.register("prop", aliases=("proportionality",))
@@ -18,8 +18,6 @@ class Proportionality(NoHead):
         assert x.z1 is not None and x.zk is not None and x.zk1 is not None
         return proportionality(x.z0, x.z1, x.a, x.zk, x.zk1, x.ak, lam, x.mask)
 
-    def grad(self, x: AuxBatch, lam: float) -> tuple[Tensor, dict[str, Tensor]]:
-        """The loss and its analytic gradient w.r.t. each z it reads."""
-        assert x.z1 is not None and x.zk is not None and x.zk1 is not None
-        value, *gs = proportionality_grad(x.z0, x.z1, x.a, x.zk, x.zk1, x.ak, lam, x.mask)
-        return value, dict(zip(("z0", "z1", "zk", "zk1"), gs, strict=True))
+    def grad(self, t: PairTerms) -> tuple[Tensor, Coefs]:
+        """The loss and its gradient as coefficients on the batch's shared differences."""
+        return proportionality_coefs(t)

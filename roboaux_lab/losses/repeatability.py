@@ -11,7 +11,7 @@ from typing import ClassVar
 from torch import Tensor
 
 from roboaux_lab.losses.base import AUX_LOSSES, AuxBatch, NoHead
-from roboaux_lab.losses.functional import repeatability, repeatability_grad
+from roboaux_lab.losses.functional import Coefs, PairTerms, repeatability, repeatability_coefs
 
 
 @AUX_LOSSES.register("repeat", aliases=("repeatability",))
@@ -22,8 +22,6 @@ class Repeatability(NoHead):
         assert x.z1 is not None and x.zk is not None and x.zk1 is not None
         return repeatability(x.z0, x.z1, x.a, x.zk, x.zk1, x.ak, lam, x.mask)
 
-    def grad(self, x: AuxBatch, lam: float) -> tuple[Tensor, dict[str, Tensor]]:
-        """The loss and its analytic gradient w.r.t. each z it reads."""
-        assert x.z1 is not None and x.zk is not None and x.zk1 is not None
-        value, *gs = repeatability_grad(x.z0, x.z1, x.a, x.zk, x.zk1, x.ak, lam, x.mask)
-        return value, dict(zip(("z0", "z1", "zk", "zk1"), gs, strict=True))
+    def grad(self, t: PairTerms) -> tuple[Tensor, Coefs]:
+        """The loss and its gradient as coefficients on the batch's shared differences."""
+        return repeatability_coefs(t)

@@ -7,7 +7,7 @@ from typing import ClassVar
 from torch import Tensor
 
 from roboaux_lab.losses.base import AUX_LOSSES, AuxBatch, NoHead
-from roboaux_lab.losses.functional import temporal_coherence, temporal_coherence_grad
+from roboaux_lab.losses.functional import Coefs, PairTerms, temporal_coherence, temporal_coherence_coefs
 
 
 @AUX_LOSSES.register("tc", aliases=("temporal_coherence",))
@@ -18,8 +18,6 @@ class TemporalCoherence(NoHead):
         assert x.z1 is not None
         return temporal_coherence(x.z0, x.z1, x.a, lam)
 
-    def grad(self, x: AuxBatch, lam: float) -> tuple[Tensor, dict[str, Tensor]]:
-        """The loss and its analytic gradient w.r.t. each z it reads."""
-        assert x.z1 is not None
-        value, *gs = temporal_coherence_grad(x.z0, x.z1, x.a, lam)
-        return value, dict(zip(("z0", "z1"), gs, strict=True))
+    def grad(self, t: PairTerms) -> tuple[Tensor, Coefs]:
+        """The loss and its gradient as coefficients on the batch's shared differences."""
+        return temporal_coherence_coefs(t)
