@@ -25,6 +25,9 @@ class StackedAdam:
         self.v = [torch.zeros_like(b) for b in self.buffers]
         self.t = torch.zeros(())
         self.eps, self.tf_epsilon = eps, tf_epsilon
+        self._by_lr: dict[float, list[int]] = {}
+        for i, lr in enumerate(self.lrs):
+            self._by_lr.setdefault(lr, []).append(i)
 
     def step(self, grads: list[Tensor]) -> None:
         self.t += 1
@@ -33,14 +36,14 @@ class StackedAdam:
             # MpiAdam adds eps to sqrt(v); PyTorch adds it to sqrt(v_hat) = sqrt(v)/sqrt(1-b2^t)
             eps = eps / math.sqrt(1 - BETAS[1] ** float(self.t))
         with torch.no_grad():
-            for i, (buf, lr) in enumerate(zip(self.buffers, self.lrs, strict=True)):
+            for lr, idx in self._by_lr.items():  # one kernel launch per learning rate
                 torch._fused_adam_(
-                    [buf],
-                    [grads[i]],
-                    [self.m[i]],
-                    [self.v[i]],
+                    [self.buffers[i] for i in idx],
+                    [grads[i] for i in idx],
+                    [self.m[i] for i in idx],
+                    [self.v[i] for i in idx],
                     [],
-                    [self.t],
+                    [self.t] * len(idx),
                     lr=lr,
                     beta1=BETAS[0],
                     beta2=BETAS[1],
