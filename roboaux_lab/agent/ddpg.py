@@ -54,6 +54,8 @@ class TrainBatch:
     rewk: Tensor
     done: Tensor
     mask: Tensor | None
+    obs_all: Tensor | None = None
+    """obs0, obs1[, obsk, obsk1] side by side on the batch axis (they are its views)."""
 
 
 HEAD_SEED_OFFSET = 7_919

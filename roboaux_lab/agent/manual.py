@@ -148,8 +148,7 @@ class ManualStep:
         owners, k = ag.owners, len(ag.owners)
         names = ["z0"] + [z for z in ("z1", "zk", "zk1") if z in ag.needs]
         with torch.no_grad():
-            obs = {"z0": b.obs0, "z1": b.obs1, "zk": b.obsk, "zk1": b.obsk1}
-            x = torch.cat([obs[z] for z in names], 1) if len(names) > 1 else b.obs0
+            x = _inputs(b, names)
             z, tape = bp.representation_fwd(self.owner_repr, x.repeat(k, 1, 1) if k > 1 else x)
             # owners on a leading axis (k, S, ...): the batch data broadcast over it, unrepeated
             zs = dict(zip(names, z.view(k, s, *z.shape[1:]).split(b.obs0.shape[1], 2), strict=True))
@@ -211,7 +210,16 @@ def _rows(p: Params, a: int, b: int | None = None) -> Params:
 
 
 def _cache_rows(c: bp.BlockCache, a: int, b: int) -> bp.BlockCache:
-    return type(c)(*(None if t is None else t[a:b] for t in c))
+    return type(c)(*(None if t is None else t[a:b] for t in c))  # type: ignore[arg-type]
+
+
+def _inputs(b: TrainBatch, names: list[str]) -> Tensor:
+    """The normalised observations of ``names`` side by side on the batch axis."""
+    if b.obs_all is not None and b.obs_all.shape[1] == len(names) * b.obs0.shape[1]:
+        return b.obs_all  # the batch was drawn as exactly these, in this order
+    obs = {"z0": b.obs0, "z1": b.obs1, "zk": b.obsk, "zk1": b.obsk1}
+    parts = [t for t in (obs[z] for z in names) if t is not None]
+    return torch.cat(parts, 1) if len(parts) > 1 else parts[0]
 
 
 def _coefficients(f: FlatParams, l2: dict[str, float]) -> Tensor | None:

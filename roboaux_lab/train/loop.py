@@ -239,6 +239,7 @@ class PackTrainer:
             rewk=torch.from_numpy(rp.rew[rows, k]),
             done=torch.from_numpy(done.astype(np.float32)),
             mask=torch.from_numpy(sample.mask) if self.agent.pairs else None,
+            obs_all=x,
         )
 
     def _train_cycle(self, acc: _Acc, grads: bool, diagnose: bool) -> int:

@@ -200,7 +200,7 @@ def test_members_of_a_pack_do_not_touch_each_other() -> None:
         ag.critic_net.repr.flat[2] = float("nan")
     b = batch(members=3)
     ag.update(b)
-    solo.update(TrainBatch(*[v[:1] for v in vars(b).values()]))
+    solo.update(TrainBatch(*[None if v is None else v[:1] for v in vars(b).values()]))
     assert torch.equal(ag.critic_net.repr.flat[0], solo.critic_net.repr.flat[0])
     assert torch.isfinite(ag.actor_net.repr.flat[:2]).all()
 
