@@ -45,14 +45,15 @@ class ManualStep:
         self.pi2 = flat_views(ag.actor_bank.view(2 * s, -1), ag.actor_net.head.shapes)  # [actor', actor]
         self.q2 = flat_views(ag.critic_bank.view(2 * s, -1), ag.critic_net.head.shapes)  # [critic, critic']
         # the aux owners' representations, stacked (actor members, then critic members)
-        rows = (
-            {("actor",): (1, 2), ("critic",): (2, 3), ("actor", "critic"): (1, 3)}[tuple(ag.owners)]
-            if ag.owners
-            else (1, 2)
-        )
+        bank_row = {"actor": 1, "critic": 2}
+        first, last = (bank_row[ag.owners[0]], bank_row[ag.owners[-1]]) if ag.owners else (1, 1)
         self.owner_repr = flat_views(
-            ag.repr_bank[rows[0] : rows[1]].reshape(-1, ag.repr_bank.shape[-1]), rshape
+            ag.repr_bank[first : last + 1].reshape(-1, ag.repr_bank.shape[-1]), rshape
         )
+        # the online members' views, sliced once (the banks never move)
+        self.r_online = _rows(self.r4, s, 3 * s)  # [actor, critic]
+        self.q_online = _rows(self.q2, s)
+        self.pi_online = _rows(self.pi2, s, 2 * s)
         # c/2 ||W||^2 over the critic's kernels as one coefficient per float of its buffers
         self.l2 = [(f, _coefficients(f, ag._l2)) for f in ag.critic_net.parts]
         self.identity_grads = type(ag.norm).grads is Stateless.grads  # no gradient transform
@@ -88,20 +89,18 @@ class ManualStep:
             g_q[:, :n, 0] = td * _times(d_c, 2.0 / n, td)
             g_q[:, n:, 0] = _times(d_a, -1.0 / n, td)
             gc: dict[str, Tensor] = {}
-            w_out = self.q2["q.out.w"][:s]
+            w_out = self.q_online["q.out.w"]
             g_h = bp.linear_bwd(h[:s, :n], w_out, g_q[:, :n], gc, "q.out", need_input=False)
             g_h = g_q * w_out.transpose(1, 2)
-            g_x = bp.block_bwd(_rows(self.q2, s), "q.h", _cache_rows(c_h, 0, s), g_h, gc, rows=n)
+            g_x = bp.block_bwd(self.q_online, "q.h", _cache_rows(c_h, 0, s), g_h, gc, rows=n)
             assert g_x is not None
             g_pre = g_x[:, n:, width:] * torch.addcmul(const(1.0, mu), mu, mu, value=-1.0)  # tanh' = 1 - mu^2
             ga: dict[str, Tensor] = {}
-            g_za = bp.linear_bwd(z_pi[s:], self.pi2["pi.w"][s:], g_pre, ga, "pi")
+            g_za = bp.linear_bwd(z_pi[s:], self.pi_online["pi.w"], g_pre, ga, "pi")
             assert g_za is not None
             g_r: dict[str, Tensor] = {}
-            rows = _rows(self.r4, s, 3 * s)  # the online pair [actor, critic]
-            bp.representation_bwd(
-                rows, [_cache_rows(c, s, 3 * s) for c in tape], torch.cat([g_za, g_x[:, :n, :width]]), g_r
-            )
+            online = [_cache_rows(c, s, 3 * s) for c in tape]  # the pair [actor, critic] of the 4S pass
+            bp.representation_bwd(self.r_online, online, torch.cat([g_za, g_x[:, :n, :width]]), g_r)
             g_rflat = ag.actor_net.repr.flatten([g_r[k] for k in ag.actor_net.repr.shapes])
             flat_a = [g_rflat[:s], ag.actor_net.head.flatten([ga[k] for k in ag.actor_net.head.shapes])]
             flat_c = [g_rflat[s:], ag.critic_net.head.flatten([gc[k] for k in ag.critic_net.head.shapes])]
