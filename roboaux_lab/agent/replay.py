@@ -91,23 +91,27 @@ class PackReplay:
         ``cross_episodes``, in j's episode. ``legacy_range``: the code's sampletwice,
         j ~ U[1, N - pair_max - 2], so every pair is valid and the newest ~200 never drawn.
         """
-        js, ks, masks = [], [], []
-        for s, rng in enumerate(rngs):
-            n = self.size(s)
-            if legacy_range and n - pair_max - 2 >= 1:
-                j = rng.integers(1, n - pair_max - 1, size=batch)
-            else:
-                j = rng.integers(0, max(n - 1, 1), size=batch)
-            k = j + rng.integers(pair_min, pair_max + 1, size=batch)
-            valid = k <= n - 2
-            k = np.minimum(k, max(n - 2, 0))
-            pj, pk = self._physical(s, j), self._physical(s, k)
-            if not cross_episodes:
-                valid &= self.episode[s, pj] == self.episode[s, pk]
-            js.append(pj)
-            ks.append(pk)
-            masks.append(valid)
-        return Sample(np.stack(js), np.stack(ks), np.stack(masks))
+        m = len(rngs)
+        u = np.empty((m, 2, batch))
+        for s, rng in enumerate(rngs):  # one draw per member from its own stream: j, then offset
+            rng.random(out=u[s])
+        n = np.minimum(self.count, self.capacity)
+        legacy = legacy_range & (n - pair_max - 2 >= 1)
+        lo = np.where(legacy, 1, 0)[:, None]
+        span = np.where(legacy, n - pair_max - 2, np.maximum(n - 1, 1))[:, None]
+        offsets = pair_max - pair_min + 1
+        # floor(u * span) is uniform on {0..span-1}; the minimum guards u * span rounding up to span
+        j = lo + np.minimum((u[:, 0] * span).astype(np.int64), span - 1)
+        k = j + pair_min + np.minimum((u[:, 1] * offsets).astype(np.int64), offsets - 1)
+        last = (n - 2)[:, None]
+        valid = k <= last
+        k = np.minimum(k, np.maximum(last, 0))
+        start = (self.count - n)[:, None]
+        pj, pk = (start + j) % self.capacity, (start + k) % self.capacity
+        if not cross_episodes:
+            rows = np.arange(m)[:, None]
+            valid &= self.episode[rows, pj] == self.episode[rows, pk]
+        return Sample(pj, pk, valid)
 
     def sample_plain(self, rngs: list[np.random.Generator], batch: int) -> np.ndarray:
         """Physical indices (S, B) of a uniform batch (the noise adaptation's memory.sample)."""
