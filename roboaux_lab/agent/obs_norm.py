@@ -26,6 +26,12 @@ class PackObsNorm:
         self.sumsq[s] += np.square(obs, dtype=np.float64)
         self.count[s] += 1.0
 
+    def update_many(self, members: np.ndarray, obs: np.ndarray) -> None:
+        """:meth:`update` for distinct members at once, row r of obs (float32) for members[r]."""
+        self.sum[members] += obs
+        self.sumsq[members] += np.square(obs, dtype=np.float64)
+        self.count[members] += 1.0
+
     def mean_std(self) -> tuple[np.ndarray, np.ndarray]:
         mean = self.sum / self.count
         return mean, np.sqrt(np.maximum(self.sumsq / self.count - mean**2, self.var_floor))

@@ -72,6 +72,34 @@ class PackReplay:
             self.fidx[s, i] = -1
         self.count[s] += 1
 
+    def add_many(
+        self,
+        members: np.ndarray,
+        obs: np.ndarray,
+        act: np.ndarray,
+        rew: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        episode: np.ndarray,
+    ) -> None:
+        """:meth:`add` for one step of several distinct members at once (row r is member members[r])."""
+        i = self.count[members] % self.capacity
+        self.obs[members, i], self.act[members, i], self.rew[members, i] = obs, act, rew
+        self.term[members, i], self.trunc[members, i], self.episode[members, i] = (
+            terminated,
+            truncated,
+            episode,
+        )
+        self.fidx[members, i] = -1
+        for r in np.flatnonzero(terminated | truncated):
+            s = members[r]
+            f = int(self.final_count[s] % self.capacity)
+            self.final_obs[s, f] = next_obs[r]
+            self.fidx[s, i[r]] = f
+            self.final_count[s] += 1
+        self.count[members] += 1
+
     def _physical(self, s: int, logical: np.ndarray) -> np.ndarray:
         start = self.count[s] - self.size(s)
         return (start + logical) % self.capacity

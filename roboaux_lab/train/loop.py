@@ -181,6 +181,8 @@ class PackTrainer:
     ) -> None:
         for _ in range(self.cfg.loop.rollout_steps):
             acts = self._act()
+            idx: list[int] = []
+            step: list[tuple[np.ndarray, np.ndarray, float, bool, bool, int]] = []
             for s, m in enumerate(self.members):
                 if not m.active:
                     continue
@@ -188,8 +190,8 @@ class PackTrainer:
                 obs1, r, term, trunc, _ = self.envs[s].step(self.centre + self.half * a)
                 obs1 = obs1.astype(np.float32)
                 r = float(r)
-                self.replay.add(s, m.obs, a, r, obs1, bool(term), bool(trunc), m.episode)
-                self.obs_norm.update(s, m.obs)
+                idx.append(s)
+                step.append((m.obs, obs1, r, bool(term), bool(trunc), m.episode))
                 actions[s].append(a)
                 m.ep_return += r
                 m.ep_len += 1
@@ -205,6 +207,21 @@ class PackTrainer:
                     m.ep_return, m.ep_len = 0.0, 0
                     m.obs = self.envs[s].reset()[0].astype(np.float32)
                     self.noise.perturb_member(self.agent.actor, self.pert, s, self.gens[s])
+            if idx:  # the members' transitions stored at once, one array op per field
+                members = np.array(idx)
+                o0, o1, rew, term_, trunc_, ep = zip(*step, strict=True)
+                obs0 = np.stack(o0)
+                self.replay.add_many(
+                    members,
+                    obs0,
+                    acts[members],
+                    np.array(rew, np.float32),
+                    np.stack(o1),
+                    np.array(term_),
+                    np.array(trunc_),
+                    np.array(ep),
+                )
+                self.obs_norm.update_many(members, obs0)
 
     # --- training -----------------------------------------------------------------------------
 
