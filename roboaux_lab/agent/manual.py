@@ -90,8 +90,8 @@ class ManualStep:
             g_q[:, n:, 0] = _times(d_a, -1.0 / n, td)
             gc: dict[str, Tensor] = {}
             w_out = self.q_online["q.out.w"]
-            g_h = bp.linear_bwd(h[:s, :n], w_out, g_q[:, :n], gc, "q.out", need_input=False)
-            g_h = g_q * w_out.transpose(1, 2)
+            bp.linear_bwd(h[:s, :n], w_out, g_q[:, :n], gc, "q.out", need_input=False)  # dW, db: critic rows
+            g_h = g_q * w_out.transpose(1, 2)  # dL/dh of every row (the actor's reach only its action)
             g_x = bp.block_bwd(self.q_online, "q.h", _cache_rows(c_h, 0, s), g_h, gc, rows=n)
             assert g_x is not None
             g_pre = g_x[:, n:, width:] * torch.addcmul(const(1.0, mu), mu, mu, value=-1.0)  # tanh' = 1 - mu^2
