@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from roboaux_lab.agent.acting import NumpyActor
 from roboaux_lab.agent.ddpg import PackAgent, TrainBatch
 from roboaux_lab.agent.envs import action_scaler, env_dims, get_env_state, make_env, set_env_state
 from roboaux_lab.agent.networks import actor
@@ -88,6 +89,7 @@ class PackTrainer:
         d = cfg.ddpg
         self.noise = PackParamNoise(n, d.noise_initial_std, d.noise_desired_std, d.noise_coef)
         self.pert = {k: v.detach().clone() for k, v in self.agent.actor.items()}
+        self.acting = NumpyActor(self.pert)  # views of pert: it follows every re-perturbation
         self.epoch = 0  # epochs finished
         self.cycles_done = 0
         self.train_steps = 0
@@ -172,9 +174,7 @@ class PackTrainer:
         mean, std = self.obs_norm.mean_std()
         obs = np.stack([m.obs for m in self.members])
         x = np.clip((obs - mean) / std, -self.cfg.ddpg.obs_clip, self.cfg.ddpg.obs_clip).astype(np.float32)
-        with torch.inference_mode():
-            a = actor(self.pert, torch.from_numpy(x).unsqueeze(1)).squeeze(1)
-        return np.clip(a.numpy(), -1.0, 1.0)
+        return np.clip(self.acting.act(x), -1.0, 1.0)
 
     def _rollout(
         self, ep_returns: list[list[float]], ep_lengths: list[list[int]], actions: list[list[np.ndarray]]
