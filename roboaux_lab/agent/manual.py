@@ -26,7 +26,7 @@ from torch import Tensor
 
 from roboaux_lab.agent import backprop as bp
 from roboaux_lab.agent.networks import repr_keys
-from roboaux_lab.losses.combine import combine_slopes
+from roboaux_lab.losses.combine import stacked_slopes
 from roboaux_lab.losses.functional import Coefs, PairTerms, add_coefs, z_grads
 from roboaux_lab.losses.normalisers.base import Stateless
 from roboaux_lab.stacked import FlatParams, Params, const, flat_views, linear
@@ -163,21 +163,18 @@ class ManualStep:
                 ag.cfg.aux.lam,
                 b.mask,
             )
-            raw: dict[str, Tensor] = {}
-            coefs: dict[str, Coefs] = {}
-            for name, loss in ag.losses.items():
-                value, coefs[name] = loss.grad(t)  # type: ignore[attr-defined]
-                for i, o in enumerate(owners):
-                    raw[f"{o}/{name}"] = value[i]
-            slopes = {
-                o: combine_slopes(
-                    {key: v for key, v in raw.items() if key.startswith(o + "/")}, ag.norm, ag.cfg
-                )
-                for o in owners
-            }
+            names_l = list(ag.losses)
+            values, coefs = [], []
+            for loss in ag.losses.values():
+                value, c = loss.grad(t)  # type: ignore[attr-defined]
+                values.append(value)
+                coefs.append(c)
+            stacked = torch.stack(values)  # (loss, owner, member)
+            raw = {f"{o}/{n}": stacked[li, i] for li, n in enumerate(names_l) for i, o in enumerate(owners)}
+            slopes = stacked_slopes(stacked, names_l, list(owners), ag.norm, ag.cfg).unsqueeze(-1)
             total: Coefs = {}
-            for name, c in coefs.items():
-                add_coefs(total, c, _stack([slopes[o][f"{o}/{name}"] for o in owners], s).view(k, s, 1))
+            for li, c in enumerate(coefs):
+                add_coefs(total, c, slopes[li])
             gz = z_grads(t, total)
             parts = [gz[zname] if zname in gz else torch.zeros_like(zs[zname]) for zname in names]
             g_z = (torch.cat(parts, 2) if len(parts) > 1 else parts[0]).view(z.shape)
@@ -197,10 +194,6 @@ class ManualStep:
 def _times(x: Tensor | float, c: float, like: Tensor) -> Tensor:
     """x * c as a column (S, 1) for a per-member x, else a 0-d constant (no Python scalars)."""
     return x.unsqueeze(-1) * const(c, like) if isinstance(x, Tensor) else const(x * c, like)
-
-
-def _stack(xs: list[Tensor | float], s: int) -> Tensor:
-    return torch.stack([x if isinstance(x, Tensor) else torch.full((s,), x) for x in xs])
 
 
 def _rows(p: Params, a: int, b: int | None = None) -> Params:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor
 
 from roboaux_lab.config import RunConfig
@@ -33,3 +34,29 @@ def combine_slopes(raw: dict[str, Tensor], norm: Normaliser, cfg: RunConfig) -> 
         key: norm.aux_slope(v, key) * (cfg.aux.weights.get(key.split("/", 1)[1], 1.0) * scale)
         for key, v in raw.items()
     }
+
+
+def stacked_slopes(
+    values: Tensor, names: list[str], owners: list[str], norm: Normaliser, cfg: RunConfig
+) -> Tensor:
+    """:func:`combine_slopes` for raw terms stacked as (loss, owner, member): values[l, i] is
+    loss names[l] of owner owners[i]. One normaliser call when its slope ignores the key."""
+    scale = cfg.norm.aux_ratio / len(names) if norm.combine == "ratio" else 1.0
+    w = values.new_tensor([cfg.aux.weights.get(n, 1.0) * scale for n in names]).view(-1, 1, 1)
+    if norm.slope_ignores_key:
+        d = torch.as_tensor(norm.aux_slope(values, ""), dtype=values.dtype)
+    else:
+        d = torch.stack(
+            [
+                torch.stack(
+                    [
+                        torch.as_tensor(norm.aux_slope(values[i, j], f"{o}/{n}"), dtype=values.dtype).expand(
+                            values.shape[-1]
+                        )
+                        for j, o in enumerate(owners)
+                    ]
+                )
+                for i, n in enumerate(names)
+            ]
+        )
+    return d * w

@@ -177,12 +177,17 @@ class PairTerms:
         """sim(a_k - a_j)."""
         return similarity(self.ak - self.a, self.lam)
 
+    @functools.cached_property
+    def _w(self) -> Tensor | None:
+        if self.mask is None:
+            return None
+        m = self.mask.to(self.z0.dtype)
+        return m / m.sum(-1, keepdim=True).clamp(min=1.0)
+
     def weights(self, like: Tensor, scale: float) -> Tensor:
         """scale * w_b."""
-        if self.mask is None:
-            return const(scale / self.batch, like)
-        m = self.mask.to(like.dtype)
-        return m * (const(scale, like) / m.sum(-1, keepdim=True).clamp(min=1.0))
+        w = self._w
+        return const(scale / self.batch, like) if w is None else w * const(scale, like)
 
     def mean(self, per_sample: Tensor) -> Tensor:
         return _batch_mean(per_sample, self.mask)

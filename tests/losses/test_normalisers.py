@@ -356,3 +356,21 @@ def test_combine_slopes_weigh_and_average_like_combine_aux() -> None:
     grads = torch.autograd.grad(combine_aux(leaves, n, cfg).sum(), list(leaves.values()))
     for g, key in zip(grads, raw, strict=True):
         assert_close(slopes[key], g)
+
+
+@pytest.mark.parametrize("name", ["none", "clip", "initial", "continuous"])
+def test_stacked_slopes_equal_combine_slopes_term_by_term(name: str) -> None:
+    from roboaux_lab.losses.combine import combine_slopes, stacked_slopes
+
+    cfg = cfg_of(norm__name=name, norm__eps=0.5, aux__losses=["caus", "tc"], aux__weights={"tc": 3.0})
+    n = NORMALISERS.get(name)(cfg)  # type: ignore[call-arg]
+    values = t([[[2.0, -1.0], [0.5, 4.0]], [[-3.0, 1.5], [0.25, 8.0]]])  # (loss, owner, member)
+    names, owners = ["caus", "tc"], ["actor", "critic"]
+    raw = {f"{o}/{m}": values[i, j] for i, m in enumerate(names) for j, o in enumerate(owners)}
+    if n.needs_calibration:
+        n.calibrate({k: v * 2 for k, v in raw.items()})
+    stacked = stacked_slopes(values, names, owners, n, cfg)
+    for j, o in enumerate(owners):
+        per_owner = combine_slopes({k: v for k, v in raw.items() if k.startswith(o + "/")}, n, cfg)
+        for i, m in enumerate(names):
+            assert_close(stacked[i, j], torch.as_tensor(per_owner[f"{o}/{m}"], dtype=F64).expand(2))

@@ -21,6 +21,8 @@ from roboaux_lab.registry import Registry
 class Normaliser(Protocol):
     combine: ClassVar[Literal["ratio", "sum"]]
     needs_calibration: ClassVar[bool]
+    slope_ignores_key: ClassVar[bool]
+    """aux_slope acts elementwise and ignores the key: one call may take many terms stacked."""
 
     def main(self, loss: Tensor) -> Tensor:
         """The actor or critic loss as it is differentiated."""
@@ -47,6 +49,7 @@ class Normaliser(Protocol):
 
 class Stateless:
     needs_calibration: ClassVar[bool] = False
+    slope_ignores_key: ClassVar[bool] = False
 
     def __init__(self, cfg: RunConfig) -> None:
         self.cfg = cfg

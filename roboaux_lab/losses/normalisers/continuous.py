@@ -19,6 +19,7 @@ from roboaux_lab.stacked import const
 @NORMALISERS.register("continuous", aliases=("cont_norm",))
 class ContinuousNorm(Stateless):
     combine: ClassVar[Literal["ratio", "sum"]] = "ratio"
+    slope_ignores_key: ClassVar[bool] = True
 
     def main(self, loss: Tensor) -> Tensor:
         return continuous_normalise(loss, self.cfg.norm.eps) if self.cfg.norm.main_losses else loss
