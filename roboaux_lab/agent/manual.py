@@ -170,7 +170,6 @@ class ManualStep:
                 values.append(value)
                 coefs.append(c)
             stacked = torch.stack(values)  # (loss, owner, member)
-            raw = {f"{o}/{n}": stacked[li, i] for li, n in enumerate(names_l) for i, o in enumerate(owners)}
             slopes = stacked_slopes(stacked, names_l, list(owners), ag.norm, ag.cfg).unsqueeze(-1)
             total: Coefs = {}
             for li, c in enumerate(coefs):
@@ -186,7 +185,8 @@ class ManualStep:
             ag.aux_opt.step(flats)
         stats: dict[str, Tensor] = {}
         if record:
-            stats.update({f"aux/{key}": v for key, v in raw.items()})
+            for li, n in enumerate(names_l):
+                stats.update({f"aux/{o}/{n}": stacked[li, i] for i, o in enumerate(owners)})
             stats.update(grad_stats("grads/aux", flats, ag.aux_sets))
         return stats
 

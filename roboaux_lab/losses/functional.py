@@ -190,7 +190,9 @@ class PairTerms:
         return const(scale / self.batch, like) if w is None else w * const(scale, like)
 
     def mean(self, per_sample: Tensor) -> Tensor:
-        return _batch_mean(per_sample, self.mask)
+        """mean_b with the pair mask: sum_b w_b per_sample_b."""
+        w = self._w
+        return _batch_mean(per_sample, None) if w is None else (per_sample * w).sum(-1)
 
 
 def temporal_coherence_coefs(t: PairTerms) -> tuple[Tensor, Coefs]:
