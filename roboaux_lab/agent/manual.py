@@ -174,9 +174,10 @@ class ManualStep:
             total: Coefs = {}
             for li, c in enumerate(coefs):
                 add_coefs(total, c, slopes[li])
-            gz = z_grads(t, total)
-            parts = [gz[zname] if zname in gz else torch.zeros_like(zs[zname]) for zname in names]
-            g_z = (torch.cat(parts, 2) if len(parts) > 1 else parts[0]).view(z.shape)
+            g_z = torch.empty_like(z)  # every piece's gradient written in place: no concatenation
+            n_b = b.obs0.shape[1]
+            g4 = g_z.view(k, s, len(names) * n_b, -1)
+            z_grads(t, total, {zn: g4[:, :, i * n_b : (i + 1) * n_b] for i, zn in enumerate(names)})
             g_r: dict[str, Tensor] = {}
             bp.representation_bwd(self.owner_repr, tape, g_z, g_r)
             keys = repr_keys(ag.critic)

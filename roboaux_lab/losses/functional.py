@@ -242,28 +242,46 @@ def add_coefs(total: Coefs, coefs: Coefs, scale: Tensor | None = None) -> None:
             total[key] = c if key not in total else total[key] + c
 
 
-def z_grads(t: PairTerms, coefs: Coefs) -> dict[str, Tensor]:
-    """dL/dz for z0, z1, zk, zk1 (those the coefficients reach) from summed coefficients."""
+def z_grads(t: PairTerms, coefs: Coefs, out: dict[str, Tensor] | None = None) -> dict[str, Tensor]:
+    """dL/dz for z0, z1, zk, zk1 (those the coefficients reach) from summed coefficients.
+
+    ``out``: where to write each z's gradient (views of one buffer, so no concatenation follows);
+    a z in ``out`` that no coefficient reaches gets zeros.
+    """
+    o = out or {}
     basis = {"dz_j": lambda: t.dz_j, "dz_k": lambda: t.dz_k, "e": lambda: t.e}
+    dest = {"dz_j": o.get("z1"), "dz_k": o.get("zk1")}  # dz_j's gradient is z1's, dz_k's zk1's
     g: dict[str, Tensor] = {}
     for (target, u), c in coefs.items():
-        term_u = basis[u]()
-        col = c.unsqueeze(-1)
-        g[target] = term_u * col if target not in g else torch.addcmul(g[target], term_u, col)
-    out: dict[str, Tensor] = {}
-    if "dz_j" in g:
-        out["z1"] = g["dz_j"]
-    if "dz_k" in g:
-        out["zk1"] = g["dz_k"]
-    z0 = [-g["dz_j"]] if "dz_j" in g else []
-    if "e" in g:
-        out["zk"] = g["e"] - g["dz_k"] if "dz_k" in g else g["e"]
-        z0 = [z0[0] - g["e"]] if z0 else [-g["e"]]
-    elif "dz_k" in g:
-        out["zk"] = -g["dz_k"]
-    if z0:
-        out["z0"] = z0[0]
-    return out
+        term_u, col = basis[u](), c.unsqueeze(-1)
+        if target in g:
+            g[target].addcmul_(term_u, col)  # a tensor of ours: fresh, or its destination
+        else:
+            g[target] = torch.mul(term_u, col, out=dest.get(target))
+    gj, gk, ge = g.get("dz_j"), g.get("dz_k"), g.get("e")
+    res: dict[str, Tensor] = {}
+    if gj is not None:
+        res["z1"] = gj
+    if gk is not None:
+        res["zk1"] = gk
+    if ge is not None:  # zk = z0_k enters e and dz_k; z0 = z0_j enters dz_j and e
+        res["zk"] = torch.sub(ge, gk, out=o.get("zk")) if gk is not None else _put(ge, o.get("zk"))
+        res["z0"] = (
+            torch.add(gj, ge, out=o.get("z0")).neg_() if gj is not None else torch.neg(ge, out=o.get("z0"))
+        )
+    else:
+        if gk is not None:
+            res["zk"] = torch.neg(gk, out=o.get("zk"))
+        if gj is not None:
+            res["z0"] = torch.neg(gj, out=o.get("z0"))
+    for z, d in o.items():
+        if z not in res:
+            res[z] = d.zero_()
+    return res
+
+
+def _put(x: Tensor, dest: Tensor | None) -> Tensor:
+    return x if dest is None else dest.copy_(x)
 
 
 def _grads_of(
