@@ -445,10 +445,6 @@ def _cat_params(ps: list[Params], keys: list[str]) -> Params:
     return {k: ps[0][k] for k in keys} if len(ps) == 1 else {k: torch.cat([p[k] for p in ps]) for k in keys}
 
 
-def _keys(sets: list[FlatParams]) -> list[str]:
-    return [k for f in sets for k in f.params]
-
-
 def _views(sets: list[FlatParams]) -> list[Tensor]:
     return [v for f in sets for v in f.params.values()]
 

@@ -26,7 +26,7 @@ from torch import Tensor
 
 from roboaux_lab.agent import backprop as bp
 from roboaux_lab.agent.networks import repr_keys
-from roboaux_lab.losses.combine import stacked_slopes
+from roboaux_lab.losses.combine import stacked_slopes, term_weights
 from roboaux_lab.losses.functional import Coefs, PairTerms, add_coefs, z_grads
 from roboaux_lab.losses.normalisers.base import Stateless
 from roboaux_lab.stacked import FlatParams, Params, const, flat_views, linear
@@ -57,6 +57,8 @@ class ManualStep:
         # c/2 ||W||^2 over the critic's kernels as one coefficient per float of its buffers
         self.l2 = [(f, _coefficients(f, ag._l2)) for f in ag.critic_net.parts]
         self.identity_grads = type(ag.norm).grads is Stateless.grads  # no gradient transform
+        self.loss_names = list(ag.losses)
+        self.term_weights = term_weights(self.loss_names, ag.norm, ag.cfg) if ag.losses else None
 
     # --- the actor and critic step ------------------------------------------------------------
 
@@ -163,14 +165,15 @@ class ManualStep:
                 ag.cfg.aux.lam,
                 b.mask,
             )
-            names_l = list(ag.losses)
+            names_l = self.loss_names
             values, coefs = [], []
             for loss in ag.losses.values():
                 value, c = loss.grad(t)  # type: ignore[attr-defined]
                 values.append(value)
                 coefs.append(c)
             stacked = torch.stack(values)  # (loss, owner, member)
-            slopes = stacked_slopes(stacked, names_l, list(owners), ag.norm, ag.cfg).unsqueeze(-1)
+            assert self.term_weights is not None
+            slopes = stacked_slopes(stacked, names_l, list(owners), ag.norm, self.term_weights).unsqueeze(-1)
             total: Coefs = {}
             for li, c in enumerate(coefs):
                 add_coefs(total, c, slopes[li])

@@ -27,22 +27,18 @@ def combine_aux(raw: dict[str, Tensor], norm: Normaliser, cfg: RunConfig) -> Ten
     return total
 
 
-def combine_slopes(raw: dict[str, Tensor], norm: Normaliser, cfg: RunConfig) -> dict[str, Tensor | float]:
-    """d combine_aux(raw) / d raw[key] per member: w_k N_k'(L_k), times aux_ratio / n for ratio."""
-    scale = cfg.norm.aux_ratio / len(raw) if norm.combine == "ratio" else 1.0
-    return {
-        key: norm.aux_slope(v, key) * (cfg.aux.weights.get(key.split("/", 1)[1], 1.0) * scale)
-        for key, v in raw.items()
-    }
+def term_weights(names: list[str], norm: Normaliser, cfg: RunConfig) -> Tensor:
+    """d combine_aux / d N(L_k) per loss, shaped (loss, 1, 1): w_k, times aux_ratio / n for ratio."""
+    scale = cfg.norm.aux_ratio / len(names) if norm.combine == "ratio" else 1.0
+    return torch.tensor([cfg.aux.weights.get(n, 1.0) * scale for n in names]).view(-1, 1, 1)
 
 
 def stacked_slopes(
-    values: Tensor, names: list[str], owners: list[str], norm: Normaliser, cfg: RunConfig
+    values: Tensor, names: list[str], owners: list[str], norm: Normaliser, weights: Tensor
 ) -> Tensor:
-    """:func:`combine_slopes` for raw terms stacked as (loss, owner, member): values[l, i] is
-    loss names[l] of owner owners[i]. One normaliser call when its slope ignores the key."""
-    scale = cfg.norm.aux_ratio / len(names) if norm.combine == "ratio" else 1.0
-    w = values.new_tensor([cfg.aux.weights.get(n, 1.0) * scale for n in names]).view(-1, 1, 1)
+    """d combine_aux / d raw term for every term, stacked (loss, owner, member) like ``values``
+    (values[l, i] is loss names[l] of owner owners[i]); ``weights`` from :func:`term_weights`.
+    One normaliser call when its slope ignores the key."""
     if norm.slope_ignores_key:
         d = torch.as_tensor(norm.aux_slope(values, ""), dtype=values.dtype)
     else:
@@ -59,4 +55,4 @@ def stacked_slopes(
                 for i, n in enumerate(names)
             ]
         )
-    return d * w
+    return d * weights

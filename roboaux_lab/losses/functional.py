@@ -17,7 +17,6 @@ no valid pair gives 0.
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
 
 import torch
 from torch import Tensor
@@ -282,65 +281,6 @@ def z_grads(t: PairTerms, coefs: Coefs, out: dict[str, Tensor] | None = None) ->
 
 def _put(x: Tensor, dest: Tensor | None) -> Tensor:
     return x if dest is None else dest.copy_(x)
-
-
-def _grads_of(
-    loss: Callable[[PairTerms], tuple[Tensor, Coefs]], t: PairTerms, names: tuple[str, ...]
-) -> tuple[Tensor, ...]:
-    value, coefs = loss(t)
-    g = z_grads(t, coefs)
-    return (value, *(g.get(n, torch.zeros_like(t.z0)) for n in names))
-
-
-def temporal_coherence_grad(z0: Tensor, z1: Tensor, a: Tensor, lam: float = 10.0) -> tuple[Tensor, ...]:
-    """(L_tc, dL/dz0, dL/dz1)."""
-    t = PairTerms(z0, z1, None, None, a, a, a, a, lam, None)
-    return _grads_of(temporal_coherence_coefs, t, ("z0", "z1"))
-
-
-def proportionality_grad(
-    z0_j: Tensor,
-    z1_j: Tensor,
-    a_j: Tensor,
-    z0_k: Tensor,
-    z1_k: Tensor,
-    a_k: Tensor,
-    lam: float = 10.0,
-    mask: Tensor | None = None,
-) -> tuple[Tensor, ...]:
-    """(L_prop, dL/dz0_j, dL/dz1_j, dL/dz0_k, dL/dz1_k)."""
-    t = PairTerms(z0_j, z1_j, z0_k, z1_k, a_j, a_k, a_j, a_k, lam, mask)
-    return _grads_of(proportionality_coefs, t, ("z0", "z1", "zk", "zk1"))
-
-
-def causality_grad(
-    z_j: Tensor,
-    a_j: Tensor,
-    r_j: Tensor,
-    z_k: Tensor,
-    a_k: Tensor,
-    r_k: Tensor,
-    lam: float = 10.0,
-    mask: Tensor | None = None,
-) -> tuple[Tensor, ...]:
-    """(L_caus, dL/dz_j, dL/dz_k)."""
-    t = PairTerms(z_j, None, z_k, None, a_j, a_k, r_j, r_k, lam, mask)
-    return _grads_of(causality_coefs, t, ("z0", "zk"))
-
-
-def repeatability_grad(
-    z0_j: Tensor,
-    z1_j: Tensor,
-    a_j: Tensor,
-    z0_k: Tensor,
-    z1_k: Tensor,
-    a_k: Tensor,
-    lam: float = 10.0,
-    mask: Tensor | None = None,
-) -> tuple[Tensor, ...]:
-    """(L_rep, dL/dz0_j, dL/dz1_j, dL/dz0_k, dL/dz1_k)."""
-    t = PairTerms(z0_j, z1_j, z0_k, z1_k, a_j, a_k, a_j, a_k, lam, mask)
-    return _grads_of(repeatability_coefs, t, ("z0", "z1", "zk", "zk1"))
 
 
 def prediction(pred: Tensor, target: Tensor) -> Tensor:

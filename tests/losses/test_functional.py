@@ -14,6 +14,7 @@ import torch
 from torch import Tensor
 from torch.testing import assert_close
 
+from roboaux_lab.losses import functional as F
 from roboaux_lab.losses.functional import (
     causality,
     continuous_normalise,
@@ -439,55 +440,78 @@ def _pair_inputs(seed: int, lead: tuple[int, ...] = (2,), b: int = 6, d: int = 4
     )
 
 
-def _check(
-    loss: Callable[..., Tensor], grad: Callable[..., tuple[Tensor, ...]], zs: list[Tensor], rest: dict
-) -> None:  # type: ignore[type-arg]
-    leaves = [z.clone().requires_grad_() for z in zs]
-    value = loss(*leaves, **rest)
-    ref = torch.autograd.grad(value.sum(), leaves)
-    mine_value, *mine = grad(*zs, **rest)
-    assert_close(mine_value, value.detach())
-    for m, r in zip(mine, ref, strict=True):
-        assert r.abs().max() > 0
-        assert_close(m, r)
-
-
-@pytest.mark.parametrize("masked", [False, True])
-def test_analytic_gradients_equal_autograd(masked: bool) -> None:
+def _analytic(
+    coefs_of: list[Callable[..., object]], zs: dict[str, Tensor], rest: dict, into_buffer: bool
+) -> tuple[Tensor, dict[str, Tensor]]:  # type: ignore[type-arg]
+    """Summed loss and dL/dz as the trainer computes them: PairTerms, coefficients, z_grads."""
     from roboaux_lab.losses import functional as f
 
+    t = f.PairTerms(zs["z0"], zs.get("z1"), zs.get("zk"), zs.get("zk1"), **rest)
+    total: f.Coefs = {}
+    value = torch.zeros(2, dtype=F64)
+    for coefs in coefs_of:
+        v, c = coefs(t)  # type: ignore[operator]
+        value = value + v
+        f.add_coefs(total, c)
+    if not into_buffer:
+        return value, f.z_grads(t, total)
+    buf = torch.full((2, 6 * len(zs), 4), float("nan"), dtype=F64)  # NaN: unwritten slices show
+    out = {z: buf[:, i * 6 : (i + 1) * 6] for i, z in enumerate(zs)}
+    f.z_grads(t, total, out)
+    return value, out
+
+
+CASES = {  # name: (value functions of (z0, z1, zk, zk1), coefficient functions, the z they read)
+    "tc": (
+        lambda z, a, m: F.temporal_coherence(z[0], z[1], a[0], 3.0),
+        ["temporal_coherence_coefs"],
+        ["z0", "z1"],
+    ),
+    "prop": (
+        lambda z, a, m: F.proportionality(z[0], z[1], a[0], z[2], z[3], a[1], 3.0, m),
+        ["proportionality_coefs"],
+        ["z0", "z1", "zk", "zk1"],
+    ),
+    "caus": (
+        lambda z, a, m: F.causality(z[0], a[0], a[2], z[2], a[1], a[3], 3.0, m),
+        ["causality_coefs"],
+        ["z0", "zk"],
+    ),
+    "repeat": (
+        lambda z, a, m: F.repeatability(z[0], z[1], a[0], z[2], z[3], a[1], 3.0, m),
+        ["repeatability_coefs"],
+        ["z0", "z1", "zk", "zk1"],
+    ),
+}
+
+
+@pytest.mark.parametrize("into_buffer", [False, True])
+@pytest.mark.parametrize("masked", [False, True])
+@pytest.mark.parametrize(
+    "losses", [["tc"], ["prop"], ["caus"], ["repeat"], ["tc", "prop", "caus", "repeat"], ["caus", "tc"]]
+)
+def test_analytic_gradients_equal_autograd(losses: list[str], masked: bool, into_buffer: bool) -> None:
     z0j, z1j, z0k, z1k, aj, ak, rj, rk = _pair_inputs(0)
     mask = (torch.arange(6) % 3 != 0).expand(2, 6) if masked else None
-    m = {"mask": mask, "lam": 3.0}
-    _check(
-        lambda a, b: f.temporal_coherence(a, b, aj, 3.0),
-        lambda a, b: f.temporal_coherence_grad(a, b, aj, 3.0),
-        [z0j, z1j],
-        {},
-    )
-    _check(
-        lambda *z: f.proportionality(z[0], z[1], aj, z[2], z[3], ak, **m),
-        lambda *z: f.proportionality_grad(z[0], z[1], aj, z[2], z[3], ak, **m),
-        [z0j, z1j, z0k, z1k],
-        {},
-    )
-    _check(
-        lambda a, b: f.causality(a, aj, rj, b, ak, rk, **m),
-        lambda a, b: f.causality_grad(a, aj, rj, b, ak, rk, **m),
-        [z0j, z0k],
-        {},
-    )
-    _check(
-        lambda *z: f.repeatability(z[0], z[1], aj, z[2], z[3], ak, **m),
-        lambda *z: f.repeatability_grad(z[0], z[1], aj, z[2], z[3], ak, **m),
-        [z0j, z1j, z0k, z1k],
-        {},
-    )
+    reads = sorted({z for n in losses for z in CASES[n][2]}, key=["z0", "z1", "zk", "zk1"].index)
+    all_z = {"z0": z0j, "z1": z1j, "zk": z0k, "zk1": z1k}
+    leaves = {z: all_z[z].clone().requires_grad_() for z in reads}
+    zl = [leaves.get(z, all_z[z]) for z in ("z0", "z1", "zk", "zk1")]
+    ref_value = sum(CASES[n][0](zl, (aj, ak, rj, rk), mask) for n in losses)
+    ref = dict(zip(leaves, torch.autograd.grad(ref_value.sum(), list(leaves.values())), strict=True))
+    coefs = [getattr(F, c) for n in losses for c in CASES[n][1]]
+    rest = {"a": aj, "ak": ak, "r": rj, "rk": rk, "lam": 3.0, "mask": mask}
+    value, grads = _analytic(coefs, {z: all_z[z] for z in reads}, rest, into_buffer)
+    assert_close(value, ref_value.detach())
+    assert set(grads) == set(reads)
+    for z in reads:
+        assert ref[z].abs().max() > 0
+        assert_close(grads[z], ref[z])
 
 
 def test_analytic_gradient_of_a_fully_masked_batch_is_zero() -> None:
-    from roboaux_lab.losses.functional import causality_grad
-
     z0j, _, z0k, _, aj, ak, rj, rk = _pair_inputs(1)
-    value, gj, gk = causality_grad(z0j, aj, rj, z0k, ak, rk, mask=torch.zeros(2, 6, dtype=torch.bool))
-    assert torch.equal(value, torch.zeros(2, dtype=F64)) and not gj.any() and not gk.any()
+    rest = {"a": aj, "ak": ak, "r": rj, "rk": rk, "lam": 10.0, "mask": torch.zeros(2, 6, dtype=torch.bool)}
+    value, grads = _analytic([F.causality_coefs], {"z0": z0j, "zk": z0k}, rest, into_buffer=False)
+    assert torch.equal(value, torch.zeros(2, dtype=F64))
+    assert not grads["z0"].any() and not grads["zk"].any()

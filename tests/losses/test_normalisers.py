@@ -336,8 +336,8 @@ def test_each_normalisers_slopes_are_the_derivatives_of_its_maps(name: str, main
         assert_close(n.aux_slope(loss, "critic/caus"), t([1 / 2.5, 1 / 4.5]))
 
 
-def test_combine_slopes_weigh_and_average_like_combine_aux() -> None:
-    from roboaux_lab.losses.combine import combine_slopes
+def test_stacked_slopes_weigh_and_average_like_combine_aux_by_hand() -> None:
+    from roboaux_lab.losses.combine import stacked_slopes, term_weights
 
     cfg = cfg_of(
         norm__name="continuous",
@@ -347,20 +347,15 @@ def test_combine_slopes_weigh_and_average_like_combine_aux() -> None:
         aux__weights={"tc": 3.0},
     )
     n = NORMALISERS.get("continuous")(cfg)  # type: ignore[call-arg]
-    raw = {"critic/caus": t([2.0]), "critic/tc": t([-1.0])}
-    slopes = combine_slopes(raw, n, cfg)
+    w = term_weights(["caus", "tc"], n, cfg).to(F64)
+    slopes = stacked_slopes(t([[[2.0]], [[-1.0]]]), ["caus", "tc"], ["critic"], n, w)
     # ratio: 0.5 * (N(caus) + 3 N(tc)) / 2, N' = 1 / (|L| + 0.5)
-    assert_close(slopes["critic/caus"], t([0.25 / 2.5]))
-    assert_close(slopes["critic/tc"], t([0.75 / 1.5]))
-    leaves = {k: v.clone().requires_grad_() for k, v in raw.items()}
-    grads = torch.autograd.grad(combine_aux(leaves, n, cfg).sum(), list(leaves.values()))
-    for g, key in zip(grads, raw, strict=True):
-        assert_close(slopes[key], g)
+    assert_close(slopes[:, 0, 0], t([0.25 / 2.5, 0.75 / 1.5]))
 
 
 @pytest.mark.parametrize("name", ["none", "clip", "initial", "continuous"])
-def test_stacked_slopes_equal_combine_slopes_term_by_term(name: str) -> None:
-    from roboaux_lab.losses.combine import combine_slopes, stacked_slopes
+def test_stacked_slopes_are_the_gradients_of_combine_aux(name: str) -> None:
+    from roboaux_lab.losses.combine import stacked_slopes, term_weights
 
     cfg = cfg_of(norm__name=name, norm__eps=0.5, aux__losses=["caus", "tc"], aux__weights={"tc": 3.0})
     n = NORMALISERS.get(name)(cfg)  # type: ignore[call-arg]
@@ -369,8 +364,9 @@ def test_stacked_slopes_equal_combine_slopes_term_by_term(name: str) -> None:
     raw = {f"{o}/{m}": values[i, j] for i, m in enumerate(names) for j, o in enumerate(owners)}
     if n.needs_calibration:
         n.calibrate({k: v * 2 for k, v in raw.items()})
-    stacked = stacked_slopes(values, names, owners, n, cfg)
+    stacked = stacked_slopes(values, names, owners, n, term_weights(names, n, cfg).to(F64))
     for j, o in enumerate(owners):
-        per_owner = combine_slopes({k: v for k, v in raw.items() if k.startswith(o + "/")}, n, cfg)
-        for i, m in enumerate(names):
-            assert_close(stacked[i, j], torch.as_tensor(per_owner[f"{o}/{m}"], dtype=F64).expand(2))
+        leaves = {k: v.clone().requires_grad_() for k, v in raw.items() if k.startswith(o + "/")}
+        grads = torch.autograd.grad(combine_aux(leaves, n, cfg).sum(), list(leaves.values()))
+        for g, key in zip(grads, leaves, strict=True):
+            assert_close(stacked[names.index(key.split("/")[1]), j], g)
