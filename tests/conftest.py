@@ -4,6 +4,7 @@ conftest, and a bare ``import conftest`` would pick whichever came first)."""
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 
 import pytest
 import torch
@@ -14,3 +15,16 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 @pytest.fixture(autouse=True)
 def _one_thread() -> None:
     torch.set_num_threads(1)
+
+
+@pytest.fixture(params=["c", "torch"])
+def kernel_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
+    """Runs a test on the fused C kernels and on the torch fallback (roboaux_lab.agent.kernels)."""
+    from roboaux_lab.agent import kernels
+
+    monkeypatch.setenv(kernels.ENV_SWITCH, request.param)
+    kernels.reset()
+    if request.param == "c" and kernels.library() is None:
+        pytest.skip("no C compiler: the kernels cannot be built here")
+    yield request.param
+    kernels.reset()

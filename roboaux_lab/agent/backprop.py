@@ -3,9 +3,11 @@
 At width 64 an update costs per-operation overhead, not arithmetic, and autograd adds its own
 per node (graph records, saved tensors, the engine's traversal). These functions run the same
 layers as :mod:`roboaux_lab.stacked` in ``no_grad`` mode, keep what the backward needs, and
-compute the gradients with the same kernels autograd's formulas use (bmm for the kernels,
-``native_layer_norm_backward``, ``threshold_backward``): the same gradients to float rounding,
-and still member-wise, so a member's bits do not depend on its pack.
+compute the gradients with bmm for the kernels. A LayerNorm block's LN, affine and ReLU run as
+one fused C kernel each way (:mod:`roboaux_lab.agent.kernels`), or, where no C compiler is
+available, as the torch ops autograd's formulas use (``native_layer_norm(_backward)``,
+``threshold_backward``). Either way the gradients equal autograd's to float rounding, and every
+op is member-wise, so a member's bits do not depend on its pack.
 
 ``grads`` dicts map parameter names to gradients; a ``None`` dict means "only the input's
 gradient is needed" (the actor's path through the frozen critic head).
@@ -18,25 +20,31 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from roboaux_lab.agent import kernels
 from roboaux_lab.stacked import LN_EPS, Params, linear
 
 
 class BlockCache(NamedTuple):
     x: Tensor
     h: Tensor
-    xhat: Tensor | None
-    mean: Tensor | None
+    xhat: Tensor | None  # the torch path's normalised h (None: no LayerNorm, or the C path)
+    mean: Tensor | None  # LN's statistics (None: no LayerNorm)
     rstd: Tensor | None
     out: Tensor
 
 
 def block_fwd(p: Params, name: str, x: Tensor) -> tuple[Tensor, BlockCache]:
-    """ReLU(LN(x W + b) * gamma + beta), bit-identical to :func:`roboaux_lab.stacked.block`."""
+    """ReLU(LN(x W + b) * gamma + beta), as :func:`roboaux_lab.stacked.block` (bit for bit on
+    the torch path)."""
     h = linear(x, p[f"{name}.w"], p[f"{name}.b"])
     g = p.get(f"{name}.ln_g")
     if g is None:
         out = torch.relu(h)
         return out, BlockCache(x, h, None, None, None, out)
+    lib = kernels.library()
+    if lib is not None:
+        out, mean, rstd = kernels.ln_relu_fwd(lib, h, g, p[f"{name}.ln_b"], LN_EPS)
+        return out, BlockCache(x, h, None, mean, rstd, out)
     xhat, mean, rstd = torch.native_layer_norm(h, h.shape[-1:], None, None, LN_EPS)
     out = torch.relu(torch.addcmul(p[f"{name}.ln_b"], xhat, g))
     return out, BlockCache(x, h, xhat, mean, rstd, out)
@@ -50,15 +58,17 @@ def linear_bwd(
     name: str,
     need_input: bool = True,
     rows: int | None = None,
+    bias_grad: Tensor | None = None,
 ) -> Tensor | None:
     """Backward of y = x W + b for x (S, B, in), W (S, in, out): dL/dx, and dW, db into grads.
 
     ``rows``: only the first rows of the batch count for dW and db (the rest pass through).
+    ``bias_grad``: db when the caller has it already (the fused kernel sums it).
     """
     one_wide = w.shape[-1] == 1  # the forward's product-and-sum path (see stacked.linear)
     if grads is not None:
         xr, gr = (x, gy) if rows is None else (x[:, :rows], gy[:, :rows])
-        grads[f"{name}.b"] = gr.sum(1, keepdim=True)
+        grads[f"{name}.b"] = gr.sum(1, keepdim=True) if bias_grad is None else bias_grad
         grads[f"{name}.w"] = (xr * gr).sum(1).unsqueeze(-1) if one_wide else torch.bmm(xr.transpose(1, 2), gr)
     if not need_input:
         return None
@@ -74,6 +84,15 @@ def block_bwd(
     need_input: bool = True,
     rows: int | None = None,
 ) -> Tensor | None:
+    if c.xhat is None and c.mean is not None:  # the C forward's cache
+        lib = kernels.library()
+        assert lib is not None and c.rstd is not None
+        gh, pg = kernels.ln_relu_bwd(lib, gy, c.out, c.h, c.mean, c.rstd, p[f"{name}.ln_g"], rows,
+                                     grads is not None)
+        db = None
+        if grads is not None and pg is not None:
+            grads[f"{name}.ln_g"], grads[f"{name}.ln_b"], db = pg
+        return linear_bwd(c.x, p[f"{name}.w"], gh, grads, name, need_input, rows, bias_grad=db)
     gh = torch.ops.aten.threshold_backward(gy, c.out, 0.0)
     if c.xhat is not None:
         if grads is not None:

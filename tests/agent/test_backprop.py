@@ -78,7 +78,7 @@ CASES: list[dict[str, Any]] = [
 @pytest.mark.parametrize("members", [1, 3])
 @pytest.mark.parametrize("act", [1, 2])  # one action: the 1-wide output paths
 @pytest.mark.parametrize("case", CASES, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()) or "plain")
-def test_manual_gradients_equal_autograd(case: dict[str, Any], act: int, members: int) -> None:
+def test_manual_gradients_equal_autograd(case: dict[str, Any], act: int, members: int, kernel_path: str) -> None:
     manual = step_grads(tiny(**case), members, act)
     auto = step_grads(tiny(ddpg__backprop="autograd", **case), members, act)
     assert manual.keys() == auto.keys()
@@ -99,7 +99,7 @@ def test_the_manual_paths_are_taken_only_where_they_apply() -> None:
     assert paths(aux__losses=["caus"], ddpg__backprop="autograd") == (False, False)
 
 
-def test_block_backward_matches_autograd() -> None:
+def test_block_backward_matches_autograd(kernel_path: str) -> None:
     gens = [torch.Generator().manual_seed(s) for s in range(2)]
     p: dict[str, Tensor] = {}
     dense_block(p, "l", 7, 6, gens, layer_norm=True)
@@ -111,6 +111,9 @@ def test_block_backward_matches_autograd() -> None:
         out, cache = bp.block_fwd(p, "l", x)
         grads: dict[str, Tensor] = {}
         gx = bp.block_bwd(p, "l", cache, gy, grads)
-    assert torch.equal(out, block(p, "l", x))  # the forward is the reference's, bit for bit
+    if kernel_path == "torch":
+        assert torch.equal(out, block(p, "l", x))  # the forward is the reference's, bit for bit
+    else:
+        torch.testing.assert_close(out, block(p, "l", x), rtol=1e-5, atol=1e-6)
     for mine, theirs in zip([gx, *(grads[k] for k in p)], ref, strict=True):
         torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-6)

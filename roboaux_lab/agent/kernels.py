@@ -1,0 +1,145 @@
+"""Fused LayerNorm + affine + ReLU kernels in C (``kernels.c``), built on first use, via ctypes.
+
+The hand-written passes of :mod:`roboaux_lab.agent.backprop` spend most of a width-64 update
+streaming (N, B, 64) tensors through one torch op after another; one C loop per row does a
+block's forward or backward in a single pass. The library is compiled with the system's C
+compiler (``$CC``, else ``cc``) into ``$ROBOAUX_KERNEL_CACHE`` (default
+``~/.cache/roboaux_lab/kernels``), once per source, compiler and CPU, and loaded from there.
+
+Without a compiler, or with ``ROBOAUX_KERNELS=torch``, :func:`library` returns None and the
+callers keep their torch path (the same gradients to float rounding, about 1.3x slower).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+SOURCE = Path(__file__).with_name("kernels.c")
+FLAGS = ["-O3", "-march=native", "-fPIC", "-shared", "-fno-math-errno"]
+ENV_SWITCH = "ROBOAUX_KERNELS"  # "torch": never build or load the C kernels
+
+_lib: ctypes.CDLL | None = None
+_tried = False
+
+
+def _cpu_signature() -> str:
+    """The CPU model and flags: -march=native output must not be loaded on another CPU."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+        lines = [ln for ln in info.splitlines() if ln.startswith(("model name", "flags"))][:2]
+        return "\n".join(lines)
+    except OSError:
+        return platform.processor()
+
+
+def _cache_dir() -> Path:
+    env = os.environ.get("ROBOAUX_KERNEL_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "roboaux_lab" / "kernels"
+
+
+def _build(cc: str) -> Path:
+    src = SOURCE.read_bytes()
+    key = hashlib.sha256(b"\0".join([src, cc.encode(), " ".join(FLAGS).encode(),
+                                     _cpu_signature().encode()])).hexdigest()[:16]
+    out = _cache_dir() / f"kernels-{key}.so"
+    if out.exists():
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # built beside its final name, then renamed: workers building at once never load a half file
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
+    os.close(fd)
+    try:
+        subprocess.run([cc, *FLAGS, str(SOURCE), "-o", tmp, "-lm"], check=True, capture_output=True,
+                       timeout=120)
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
+
+
+def library() -> ctypes.CDLL | None:
+    """The loaded kernels, or None (switched off, or no working compiler: warned once)."""
+    global _lib, _tried
+    if _tried:
+        return _lib
+    _tried = True
+    if os.environ.get(ENV_SWITCH, "c") == "torch":
+        return None
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    try:
+        if cc is None:
+            raise OSError("no C compiler found (set CC)")
+        lib = ctypes.CDLL(str(_build(cc)))
+    except (OSError, subprocess.SubprocessError) as exc:
+        detail = getattr(exc, "stderr", b"") or b""
+        warnings.warn(f"roboaux: C kernels unavailable ({exc} {detail.decode(errors='replace')[:200]}); "
+                      "using the torch path", RuntimeWarning, stacklevel=2)
+        return None
+    p, i, f = ctypes.c_void_p, ctypes.c_long, ctypes.c_float
+    lib.ln_relu_fwd.argtypes = [i, i, i, p, p, i, p, i, f, p, p, p]
+    lib.ln_relu_fwd.restype = None
+    lib.ln_relu_bwd.argtypes = [i, i, i, i, p, p, p, p, p, p, i, p, p, p, p]
+    lib.ln_relu_bwd.restype = None
+    _lib = lib
+    return _lib
+
+
+def reset() -> None:
+    """Forget the loaded library (tests switch ``ROBOAUX_KERNELS`` and reload)."""
+    global _lib, _tried
+    _lib, _tried = None, False
+
+
+def _check(t: Tensor, name: str) -> None:
+    if t.dtype != torch.float32 or not t.is_contiguous():
+        raise ValueError(f"{name}: the C kernels need contiguous float32, got {t.dtype} {t.stride()}")
+
+
+def _member_stride(t: Tensor, name: str) -> int:
+    """Member stride of a (N, 1, D) parameter view whose rows are contiguous."""
+    if t.dtype != torch.float32 or t.stride(-1) != 1:
+        raise ValueError(f"{name}: the C kernels need float32 rows of stride 1, got {t.stride()}")
+    return t.stride(0)
+
+
+def ln_relu_fwd(lib: ctypes.CDLL, h: Tensor, gamma: Tensor, beta: Tensor, eps: float
+                ) -> tuple[Tensor, Tensor, Tensor]:
+    """relu(LN(h) * gamma + beta) of h (N, B, D), and LN's mean and rstd (N, B)."""
+    _check(h, "h")
+    n, b, d = h.shape
+    out = torch.empty_like(h)
+    mean, rstd = torch.empty(n, b), torch.empty(n, b)
+    lib.ln_relu_fwd(n, b, d, h.data_ptr(), gamma.data_ptr(), _member_stride(gamma, "gamma"),
+                    beta.data_ptr(), _member_stride(beta, "beta"), eps, out.data_ptr(),
+                    mean.data_ptr(), rstd.data_ptr())
+    return out, mean, rstd
+
+
+def ln_relu_bwd(lib: ctypes.CDLL, gy: Tensor, out: Tensor, h: Tensor, mean: Tensor, rstd: Tensor,
+                gamma: Tensor, rows: int | None, params: bool
+                ) -> tuple[Tensor, tuple[Tensor, Tensor, Tensor] | None]:
+    """dL/dh, and (when ``params``) the gradients of gamma, beta and the linear bias (N, 1, D)
+    summed over the first ``rows`` rows (all when None)."""
+    gy = gy.contiguous()
+    for t, name in ((out, "out"), (h, "h"), (mean, "mean"), (rstd, "rstd")):
+        _check(t, name)
+    n, b, d = h.shape
+    dh = torch.empty_like(h)
+    grads = tuple(torch.empty(n, 1, d) for _ in range(3)) if params else None
+    ptrs = [g.data_ptr() for g in grads] if grads is not None else [None, None, None]
+    lib.ln_relu_bwd(n, b, d, b if rows is None else rows, gy.data_ptr(), out.data_ptr(), h.data_ptr(),
+                    mean.data_ptr(), rstd.data_ptr(), gamma.data_ptr(), _member_stride(gamma, "gamma"),
+                    dh.data_ptr(), *ptrs)
+    return dh, grads  # type: ignore[return-value]
