@@ -1,0 +1,139 @@
+"""The fused C kernels equal the torch ops they replace, member by member, and fall back cleanly."""
+
+from __future__ import annotations
+
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import torch
+from torch import Tensor
+
+from roboaux_lab.agent import kernels
+from roboaux_lab.stacked import LN_EPS
+
+
+@pytest.fixture
+def lib(monkeypatch: pytest.MonkeyPatch) -> Iterator[object]:
+    monkeypatch.setenv(kernels.ENV_SWITCH, "c")
+    kernels.reset()
+    loaded = kernels.library()
+    if loaded is None:
+        pytest.skip("no C compiler: the kernels cannot be built here")
+    yield loaded
+    kernels.reset()
+
+
+def params(n: int, d: int, seed: int = 0) -> tuple[Tensor, Tensor]:
+    """gamma and beta as (N, 1, D) views into a wider flat buffer, like the parameter banks."""
+    g = torch.Generator().manual_seed(seed)
+    buf = torch.randn(n, 3 * d + 5, generator=g)
+    return buf[:, 3 : 3 + d].view(n, 1, d), buf[:, 2 * d + 4 : 3 * d + 4].view(n, 1, d)
+
+
+def reference(h: Tensor, gamma: Tensor, beta: Tensor) -> Tensor:
+    return torch.relu(torch.nn.functional.layer_norm(h, h.shape[-1:], eps=LN_EPS) * gamma + beta)
+
+
+@pytest.mark.parametrize("d", [64, 13])  # 13: the scalar tail of every row loop
+def test_forward_equals_layer_norm_affine_relu(lib: object, d: int) -> None:
+    gamma, beta = params(3, d)
+    h = torch.randn(3, 9, d) * 2 + 0.5
+    out, mean, rstd = kernels.ln_relu_fwd(lib, h, gamma, beta, LN_EPS)  # type: ignore[arg-type]
+    torch.testing.assert_close(out, reference(h, gamma, beta), rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(mean, h.mean(-1))
+    torch.testing.assert_close(rstd, 1 / torch.sqrt(h.var(-1, unbiased=False) + LN_EPS))
+    assert (out == 0).any() and (out > 0).any()  # both sides of the ReLU were exercised
+
+
+@pytest.mark.parametrize("rows", [None, 4])
+@pytest.mark.parametrize("d", [64, 13])
+def test_backward_equals_autograd(lib: object, rows: int | None, d: int) -> None:
+    gamma, beta = params(2, d, seed=1)
+    gamma, beta = gamma.clone().requires_grad_(), beta.clone().requires_grad_()
+    h = (torch.randn(2, 7, d) * 2).requires_grad_()
+    gy = torch.randn(2, 7, d)
+    out = reference(h, gamma, beta)
+    used = 7 if rows is None else rows
+    # rows: gamma, beta and the bias see only the first rows; dL/dh is wanted for all of them
+    grad_h = torch.autograd.grad((out * gy).sum(), h, retain_graph=True)[0]
+    g_gamma, g_beta = torch.autograd.grad((out[:, :used] * gy[:, :used]).sum(), [gamma, beta])
+    with torch.no_grad():
+        out_c, mean, rstd = kernels.ln_relu_fwd(lib, h, gamma, beta, LN_EPS)  # type: ignore[arg-type]
+        dh, pg = kernels.ln_relu_bwd(lib, gy, out_c, h, mean, rstd, gamma, rows, True)  # type: ignore[arg-type]
+        dh_only, none = kernels.ln_relu_bwd(lib, gy, out_c, h, mean, rstd, gamma, rows, False)  # type: ignore[arg-type]
+    assert pg is not None and none is None
+    tol = {"rtol": 1e-4, "atol": 1e-5}
+    torch.testing.assert_close(dh, grad_h, **tol)
+    assert torch.equal(dh_only, dh)
+    torch.testing.assert_close(pg[0], g_gamma, **tol)
+    torch.testing.assert_close(pg[1], g_beta, **tol)
+    torch.testing.assert_close(pg[2], grad_h[:, :used].sum(1, keepdim=True), **tol)  # the bias: sum of dh
+
+
+def test_a_member_gets_the_same_bits_in_any_stack(lib: object) -> None:
+    gamma, beta = params(3, 64, seed=2)
+    h, gy = torch.randn(3, 11, 64), torch.randn(3, 11, 64)
+    out, mean, rstd = kernels.ln_relu_fwd(lib, h, gamma, beta, LN_EPS)  # type: ignore[arg-type]
+    dh, pg = kernels.ln_relu_bwd(lib, gy, out, h, mean, rstd, gamma, 5, True)  # type: ignore[arg-type]
+    sl = slice(1, 2)
+    out1, mean1, rstd1 = kernels.ln_relu_fwd(lib, h[sl].clone(), gamma[sl], beta[sl], LN_EPS)  # type: ignore[arg-type]
+    dh1, pg1 = kernels.ln_relu_bwd(lib, gy[sl].clone(), out1, h[sl].clone(), mean1, rstd1, gamma[sl], 5, True)  # type: ignore[arg-type]
+    assert pg is not None and pg1 is not None
+    for a, b in [(out[sl], out1), (dh[sl], dh1), *((x[sl], y) for x, y in zip(pg, pg1, strict=True))]:
+        assert torch.equal(a, b)
+
+
+def test_nan_propagates_as_through_torch(lib: object) -> None:
+    gamma, beta = params(1, 64)
+    h = torch.randn(1, 3, 64)
+    h[0, 1, 5] = float("nan")
+    out, _, _ = kernels.ln_relu_fwd(lib, h, gamma, beta, LN_EPS)  # type: ignore[arg-type]
+    assert torch.isnan(out[0, 1]).all() and torch.isfinite(out[0, [0, 2]]).all()
+    assert torch.equal(torch.isnan(out), torch.isnan(reference(h, gamma, beta)))
+
+
+def test_layouts_the_kernels_cannot_read_are_refused(lib: object) -> None:
+    gamma, beta = params(2, 8)
+    with pytest.raises(ValueError, match="contiguous float32"):
+        kernels.ln_relu_fwd(lib, torch.randn(2, 8, 5).transpose(1, 2), gamma, beta, LN_EPS)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="stride 1"):
+        kernels.ln_relu_fwd(lib, torch.randn(2, 5, 8), gamma, torch.randn(2, 1, 16)[..., ::2], LN_EPS)  # type: ignore[arg-type]
+
+
+def test_the_switch_selects_the_torch_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(kernels.ENV_SWITCH, "torch")
+    kernels.reset()
+    try:
+        assert kernels.library() is None
+    finally:
+        kernels.reset()
+
+
+def test_no_compiler_warns_once_and_falls_back(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv(kernels.ENV_SWITCH, "c")
+    monkeypatch.setenv("ROBOAUX_KERNEL_CACHE", str(tmp_path))  # nothing built here yet
+    monkeypatch.setenv("CC", "false")  # a "compiler" that always fails
+    kernels.reset()
+    try:
+        with pytest.warns(RuntimeWarning, match="C kernels unavailable"):
+            assert kernels.library() is None
+        assert kernels.library() is None  # remembered: no second build, no second warning
+        assert list(tmp_path.iterdir()) == []  # no half-written library left behind
+    finally:
+        kernels.reset()
+
+
+def test_a_built_library_is_reused(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    if kernels.shutil.which("cc") is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("ROBOAUX_KERNEL_CACHE", str(tmp_path))
+    first = kernels._build("cc")
+    assert first.exists() and first.parent == tmp_path
+
+    def no_compiler(*args: object, **kwargs: object) -> None:
+        raise AssertionError("rebuilt")
+
+    monkeypatch.setattr(subprocess, "run", no_compiler)
+    assert kernels._build("cc") == first
