@@ -150,7 +150,7 @@ class ManualStep:
         names = ["z0"] + [z for z in ("z1", "zk", "zk1") if z in ag.needs]
         with torch.no_grad():
             x = _inputs(b, names)
-            z, tape = bp.representation_fwd(self.owner_repr, x.repeat(k, 1, 1) if k > 1 else x)
+            z, tape = bp.representation_fwd(self.owner_repr, torch.cat([x] * k) if k > 1 else x)
             # owners on a leading axis (k, S, ...): the batch data broadcast over it, unrepeated
             zs = dict(zip(names, z.view(k, s, *z.shape[1:]).split(b.obs0.shape[1], 2), strict=True))
             t = PairTerms(
