@@ -20,6 +20,7 @@ _ERRORS: tuple[tuple[str, str], ...] = (
     ("roboaux_lab.config", "ConfigError"),
     ("roboaux_lab.registry", "UnknownNameError"),
     ("roboaux_lab.agent.envs", "EnvError"),
+    ("roboaux_lab.agent.kernels", "KernelError"),  # ROBOAUX_KERNELS set to neither c nor torch
     ("roboaux_lab.train.checkpoint", "CheckpointError"),
     ("roboaux_lab.train.loop", "PackError"),
     ("roboaux_lab.studies.errors", "StudyError"),

@@ -64,3 +64,17 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], messa
     assert message in res.output
     assert "Traceback" not in res.output
     assert not db.exists()  # nothing was created for a command that could not start
+
+
+def test_an_unknown_kernel_path_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from roboaux_lab.agent import kernels
+
+    monkeypatch.setenv("ROBOAUX_KERNELS", "cuda")
+    kernels.reset()
+    try:
+        res = runner.invoke(app, ["train", "--budget", "smoke", "--db", f"sqlite:///{tmp_path / 'r.sqlite'}"])
+    finally:
+        kernels.reset()
+    assert res.exit_code == 2
+    assert "ROBOAUX_KERNELS='cuda' is not a kernel path; valid: c, torch" in res.output
+    assert "Traceback" not in res.output

@@ -87,8 +87,9 @@ def block_bwd(
     if c.xhat is None and c.mean is not None:  # the C forward's cache
         lib = kernels.library()
         assert lib is not None and c.rstd is not None
-        gh, pg = kernels.ln_relu_bwd(lib, gy, c.out, c.h, c.mean, c.rstd, p[f"{name}.ln_g"], rows,
-                                     grads is not None)
+        gh, pg = kernels.ln_relu_bwd(
+            lib, gy, c.out, c.h, c.mean, c.rstd, p[f"{name}.ln_g"], rows, grads is not None
+        )
         db = None
         if grads is not None and pg is not None:
             grads[f"{name}.ln_g"], grads[f"{name}.ln_b"], db = pg

@@ -21,13 +21,28 @@ import subprocess
 import tempfile
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import torch
-from torch import Tensor
+if TYPE_CHECKING:
+    from torch import Tensor
 
 SOURCE = Path(__file__).with_name("kernels.c")
 FLAGS = ["-O3", "-march=native", "-fPIC", "-shared", "-fno-math-errno"]
 ENV_SWITCH = "ROBOAUX_KERNELS"  # "torch": never build or load the C kernels
+CHOICES = ("c", "torch")
+
+
+class KernelError(ValueError):
+    """An unknown ``ROBOAUX_KERNELS`` value (the CLI prints it as one line)."""
+
+
+def kernel_choice() -> str:
+    """``ROBOAUX_KERNELS`` checked (the CLI calls it before starting jobs; no torch import)."""
+    choice = os.environ.get(ENV_SWITCH, "c")
+    if choice not in CHOICES:
+        raise KernelError(f"{ENV_SWITCH}={choice!r} is not a kernel path; valid: {', '.join(CHOICES)}")
+    return choice
+
 
 _lib: ctypes.CDLL | None = None
 _tried = False
@@ -50,8 +65,9 @@ def _cache_dir() -> Path:
 
 def _build(cc: str) -> Path:
     src = SOURCE.read_bytes()
-    key = hashlib.sha256(b"\0".join([src, cc.encode(), " ".join(FLAGS).encode(),
-                                     _cpu_signature().encode()])).hexdigest()[:16]
+    key = hashlib.sha256(
+        b"\0".join([src, cc.encode(), " ".join(FLAGS).encode(), _cpu_signature().encode()])
+    ).hexdigest()[:16]
     out = _cache_dir() / f"kernels-{key}.so"
     if out.exists():
         return out
@@ -60,8 +76,9 @@ def _build(cc: str) -> Path:
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
     try:
-        subprocess.run([cc, *FLAGS, str(SOURCE), "-o", tmp, "-lm"], check=True, capture_output=True,
-                       timeout=120)
+        subprocess.run(
+            [cc, *FLAGS, str(SOURCE), "-o", tmp, "-lm"], check=True, capture_output=True, timeout=120
+        )
         os.replace(tmp, out)
     finally:
         if os.path.exists(tmp):
@@ -74,8 +91,9 @@ def library() -> ctypes.CDLL | None:
     global _lib, _tried
     if _tried:
         return _lib
+    choice = kernel_choice()
     _tried = True
-    if os.environ.get(ENV_SWITCH, "c") == "torch":
+    if choice == "torch":
         return None
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     try:
@@ -84,8 +102,12 @@ def library() -> ctypes.CDLL | None:
         lib = ctypes.CDLL(str(_build(cc)))
     except (OSError, subprocess.SubprocessError) as exc:
         detail = getattr(exc, "stderr", b"") or b""
-        warnings.warn(f"roboaux: C kernels unavailable ({exc} {detail.decode(errors='replace')[:200]}); "
-                      "using the torch path", RuntimeWarning, stacklevel=2)
+        warnings.warn(
+            f"roboaux: C kernels unavailable ({exc} {detail.decode(errors='replace')[:200]}); "
+            "using the torch path",
+            RuntimeWarning,
+            stacklevel=2,
+        )
         return None
     p, i, f = ctypes.c_void_p, ctypes.c_long, ctypes.c_float
     lib.ln_relu_fwd.argtypes = [i, i, i, p, p, i, p, i, f, p, p, p]
@@ -103,35 +125,63 @@ def reset() -> None:
 
 
 def _check(t: Tensor, name: str) -> None:
+    import torch
+
     if t.dtype != torch.float32 or not t.is_contiguous():
         raise ValueError(f"{name}: the C kernels need contiguous float32, got {t.dtype} {t.stride()}")
 
 
 def _member_stride(t: Tensor, name: str) -> int:
     """Member stride of a (N, 1, D) parameter view whose rows are contiguous."""
+    import torch
+
     if t.dtype != torch.float32 or t.stride(-1) != 1:
         raise ValueError(f"{name}: the C kernels need float32 rows of stride 1, got {t.stride()}")
     return t.stride(0)
 
 
-def ln_relu_fwd(lib: ctypes.CDLL, h: Tensor, gamma: Tensor, beta: Tensor, eps: float
-                ) -> tuple[Tensor, Tensor, Tensor]:
+def ln_relu_fwd(
+    lib: ctypes.CDLL, h: Tensor, gamma: Tensor, beta: Tensor, eps: float
+) -> tuple[Tensor, Tensor, Tensor]:
     """relu(LN(h) * gamma + beta) of h (N, B, D), and LN's mean and rstd (N, B)."""
+    import torch
+
     _check(h, "h")
     n, b, d = h.shape
     out = torch.empty_like(h)
     mean, rstd = torch.empty(n, b), torch.empty(n, b)
-    lib.ln_relu_fwd(n, b, d, h.data_ptr(), gamma.data_ptr(), _member_stride(gamma, "gamma"),
-                    beta.data_ptr(), _member_stride(beta, "beta"), eps, out.data_ptr(),
-                    mean.data_ptr(), rstd.data_ptr())
+    lib.ln_relu_fwd(
+        n,
+        b,
+        d,
+        h.data_ptr(),
+        gamma.data_ptr(),
+        _member_stride(gamma, "gamma"),
+        beta.data_ptr(),
+        _member_stride(beta, "beta"),
+        eps,
+        out.data_ptr(),
+        mean.data_ptr(),
+        rstd.data_ptr(),
+    )
     return out, mean, rstd
 
 
-def ln_relu_bwd(lib: ctypes.CDLL, gy: Tensor, out: Tensor, h: Tensor, mean: Tensor, rstd: Tensor,
-                gamma: Tensor, rows: int | None, params: bool
-                ) -> tuple[Tensor, tuple[Tensor, Tensor, Tensor] | None]:
+def ln_relu_bwd(
+    lib: ctypes.CDLL,
+    gy: Tensor,
+    out: Tensor,
+    h: Tensor,
+    mean: Tensor,
+    rstd: Tensor,
+    gamma: Tensor,
+    rows: int | None,
+    params: bool,
+) -> tuple[Tensor, tuple[Tensor, Tensor, Tensor] | None]:
     """dL/dh, and (when ``params``) the gradients of gamma, beta and the linear bias (N, 1, D)
     summed over the first ``rows`` rows (all when None)."""
+    import torch
+
     gy = gy.contiguous()
     for t, name in ((out, "out"), (h, "h"), (mean, "mean"), (rstd, "rstd")):
         _check(t, name)
@@ -139,7 +189,19 @@ def ln_relu_bwd(lib: ctypes.CDLL, gy: Tensor, out: Tensor, h: Tensor, mean: Tens
     dh = torch.empty_like(h)
     grads = tuple(torch.empty(n, 1, d) for _ in range(3)) if params else None
     ptrs = [g.data_ptr() for g in grads] if grads is not None else [None, None, None]
-    lib.ln_relu_bwd(n, b, d, b if rows is None else rows, gy.data_ptr(), out.data_ptr(), h.data_ptr(),
-                    mean.data_ptr(), rstd.data_ptr(), gamma.data_ptr(), _member_stride(gamma, "gamma"),
-                    dh.data_ptr(), *ptrs)
+    lib.ln_relu_bwd(
+        n,
+        b,
+        d,
+        b if rows is None else rows,
+        gy.data_ptr(),
+        out.data_ptr(),
+        h.data_ptr(),
+        mean.data_ptr(),
+        rstd.data_ptr(),
+        gamma.data_ptr(),
+        _member_stride(gamma, "gamma"),
+        dh.data_ptr(),
+        *ptrs,
+    )
     return dh, grads  # type: ignore[return-value]

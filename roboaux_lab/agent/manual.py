@@ -25,6 +25,7 @@ import torch
 from torch import Tensor
 
 from roboaux_lab.agent import backprop as bp
+from roboaux_lab.agent import kernels
 from roboaux_lab.agent.networks import repr_keys
 from roboaux_lab.losses.combine import stacked_slopes, term_weights
 from roboaux_lab.losses.functional import Coefs, PairTerms, add_coefs, z_grads
@@ -37,6 +38,8 @@ if TYPE_CHECKING:
 
 class ManualStep:
     def __init__(self, ag: PackAgent) -> None:
+        if ag.cfg.ddpg.backprop == "manual":
+            kernels.library()  # built (or found missing, or refused) now, not in the first update
         self.ag = ag
         s = ag.actor_net.repr.members
         self.s = s

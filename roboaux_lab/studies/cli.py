@@ -179,7 +179,10 @@ def run(
 
 def run_in_foreground(spec: StudySpec, url: str, options: Any, console: Console, status_hint: str) -> None:
     """Run a study with live progress bars and a summary; exit 1 if jobs failed for good."""
+    from roboaux_lab.agent.kernels import kernel_choice
     from roboaux_lab.runner import run_study
+
+    kernel_choice()  # a bad ROBOAUX_KERNELS fails here, not in every job
     from roboaux_lab.runner.display import ProgressDisplay
     from roboaux_lab.studies import tables
 

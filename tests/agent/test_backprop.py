@@ -78,7 +78,9 @@ CASES: list[dict[str, Any]] = [
 @pytest.mark.parametrize("members", [1, 3])
 @pytest.mark.parametrize("act", [1, 2])  # one action: the 1-wide output paths
 @pytest.mark.parametrize("case", CASES, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()) or "plain")
-def test_manual_gradients_equal_autograd(case: dict[str, Any], act: int, members: int, kernel_path: str) -> None:
+def test_manual_gradients_equal_autograd(
+    case: dict[str, Any], act: int, members: int, kernel_path: str
+) -> None:
     manual = step_grads(tiny(**case), members, act)
     auto = step_grads(tiny(ddpg__backprop="autograd", **case), members, act)
     assert manual.keys() == auto.keys()
