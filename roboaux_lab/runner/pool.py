@@ -14,10 +14,10 @@ When a worker process ends, every attempt it left ``running`` is settled here:
   so a job that kills its worker at once cannot loop forever);
 - during Ctrl-C -> ``interrupted``.
 
-A worker whose heartbeat stops (a hung process, a rebooted machine) is marked ``lost`` by the
-reaper, at start-up and every ``reap_every_s`` seconds, after ``stale_s`` seconds of silence, or at
-once if its process is gone on this host (no such pid, a zombie nobody reaped, or a pid reused by
-a newer process).
+A worker whose heartbeat stops (a hung process, a rebooted machine) is settled the same way by
+the reaper (``lost`` after a new epoch, else ``failed``), at start-up and every ``reap_every_s``
+seconds, after ``stale_s`` seconds of silence, or at once if its process is gone on this host (no
+such pid, a zombie nobody reaped, or a pid reused by a newer process).
 """
 
 from __future__ import annotations
@@ -134,11 +134,7 @@ class Coordinator:
         for r in self.store.status(self.study).running:
             if r.host != self.host or r.pid is None or r.pid in mine or not process_gone(r.pid, r.started_at):
                 continue
-            with contextlib.suppress(AttemptStateError):
-                self.store.finish_attempt(
-                    r.attempt_id, "lost", error=f"lost: process {r.pid} on {self.host} is gone"
-                )
-                lost += 1
+            lost += self.store.settle_gone(r.attempt_id, f"process {r.pid} on {self.host} is gone")
         return lost
 
     def _spawn(self) -> None:

@@ -274,15 +274,33 @@ def test_heartbeat_reports_attempts_that_stopped_running(store: RunStore) -> Non
 def test_reaper_marks_stale_attempts_lost_and_fences_their_writes(store: RunStore) -> None:
     store.add_job(make_cfg(), "s")
     job = claim_one(store, "s")
+    store.log_epoch(job.attempt_id, 1, {"a": 1.0})
     assert store.reap_lost(stale_after_s=3600) == 0
     assert store.reap_lost(stale_after_s=-1) == 1  # every heartbeat is older than "the future"
     att = store.get_attempt(job.attempt_id)
-    assert (
-        att is not None and att.state == "lost" and att.ended_at is not None and "lost" in (att.error or "")
-    )
+    assert att is not None and att.state == "lost" and att.ended_at is not None
+    assert att.error == "lost: no heartbeat for -1 s after epoch 1; resumes from its checkpoint"
     with pytest.raises(AttemptStateError, match="lost"):
-        store.log_epoch(job.attempt_id, 1, {"a": 1.0})
+        store.log_epoch(job.attempt_id, 2, {"a": 1.0})
     assert store.heartbeat([job.attempt_id]) == [job.attempt_id]
+
+
+def test_a_reaped_attempt_without_a_new_epoch_fails_so_its_retries_are_bounded(store: RunStore) -> None:
+    store.add_job(make_cfg(), "s")
+    first = claim_one(store, "s", max_retries=1)
+    for e in (1, 2):
+        store.log_epoch(first.attempt_id, e, {"a": float(e)})
+    store.reap_lost(stale_after_s=-1)  # progress: lost, resumable at no cost to the retries
+    states = []
+    while jobs := claim(store, "s", max_retries=1):  # each resume dies before finishing epoch 3
+        (job,) = jobs
+        assert job.resumed_from_epoch == 2
+        assert store.reap_lost(stale_after_s=-1) == 1
+        att = store.get_attempt(job.attempt_id)
+        assert att is not None and att.error == "lost before finishing an epoch: no heartbeat for -1 s"
+        states.append(att.state)
+        assert len(states) < 10, "a job that never finishes an epoch was reclaimed without end"
+    assert states == ["failed", "failed"]  # one try and max_retries = 1 retry
 
 
 def test_reaper_marks_attempts_of_dead_processes_on_this_host_lost(store: RunStore) -> None:
