@@ -303,6 +303,20 @@ def test_a_reaped_attempt_without_a_new_epoch_fails_so_its_retries_are_bounded(s
     assert states == ["failed", "failed"]  # one try and max_retries = 1 retry
 
 
+def test_settle_gone_ends_one_attempt_by_the_reapers_rule(store: RunStore) -> None:
+    store.add_jobs([make_cfg(0), make_cfg(1)], "s")
+    a, b = claim(store, "s", pack_max=2)
+    store.log_epoch(a.attempt_id, 1, {"x": 1.0})
+    assert store.settle_gone(a.attempt_id, "process 7 is gone")
+    assert store.settle_gone(b.attempt_id, "process 7 is gone")
+    assert not store.settle_gone(a.attempt_id, "again")  # no longer running: left as it was
+    got_a, got_b = store.get_attempt(a.attempt_id), store.get_attempt(b.attempt_id)
+    assert got_a is not None and got_b is not None
+    assert got_a.state == "lost"
+    assert got_a.error == "lost: process 7 is gone after epoch 1; resumes from its checkpoint"
+    assert (got_b.state, got_b.error) == ("failed", "lost before finishing an epoch: process 7 is gone")
+
+
 def test_reaper_marks_attempts_of_dead_processes_on_this_host_lost(store: RunStore) -> None:
     store.add_jobs([make_cfg(0), make_cfg(1)], "s")
     store.claim_next("s", "w0", 2**22 + 12345, HOST)  # no such pid (above the default pid_max)
