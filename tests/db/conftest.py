@@ -1,16 +1,19 @@
-"""Fixtures for the store's contract tests: a fresh database per test, on every backend configured.
+"""Fixtures for the store's contract tests: a fresh database per test, on SQLite and PostgreSQL.
 
-SQLite (a temporary file) always runs. Set ROBOAUX_TEST_PG_URL (e.g.
-postgresql+psycopg://user:pw@localhost/roboaux_test) to run the same tests against PostgreSQL; that
-database is wiped before each test.
+SQLite (a temporary file) always runs. PostgreSQL runs against ROBOAUX_TEST_PG_URL when it is set
+(e.g. postgresql+psycopg://user:pw@localhost/roboaux_test; that database is wiped before each
+test), else against a throwaway server this session starts from the system's packages
+(``pg_server``); where neither is possible its tests are skipped, saying why.
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
 from collections.abc import Iterator
 from pathlib import Path
 
+import pg_server
 import pytest
 from sqlalchemy import create_engine, text
 
@@ -18,7 +21,29 @@ from roboaux_lab.db import RunStore, init_db
 from roboaux_lab.db.models import Base
 
 PG_ENV = "ROBOAUX_TEST_PG_URL"
-BACKENDS = ["sqlite"] + (["postgresql"] if os.environ.get(PG_ENV) else [])
+BACKENDS = ["sqlite", "postgresql"]
+
+
+@pytest.fixture(scope="session")
+def pg_url() -> Iterator[str]:
+    """ROBOAUX_TEST_PG_URL, or a server started for this session (skipped where none can be)."""
+    url = os.environ.get(PG_ENV)
+    if url:
+        yield url
+        return
+    why = pg_server.available()
+    if why is not None:
+        pytest.skip(f"PostgreSQL: {why}; set {PG_ENV} to test against a server")
+    server = pg_server.Server()
+    try:
+        url = server.start()
+    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+        server.stop()
+        pytest.skip(f"PostgreSQL: could not start a local server: {exc}")
+    try:
+        yield url
+    finally:
+        server.stop()
 
 
 def _wipe_pg(url: str) -> None:
@@ -39,7 +64,7 @@ def _no_env_db(monkeypatch: pytest.MonkeyPatch) -> None:
 def fresh_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
     """A URL with no store behind it yet (SQLite: no file; PostgreSQL: an emptied database)."""
     if request.param == "postgresql":
-        url = os.environ[PG_ENV]
+        url = request.getfixturevalue("pg_url")
         _wipe_pg(url)
         return url
     return f"sqlite:///{tmp_path / 'store.sqlite'}"
