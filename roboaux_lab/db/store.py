@@ -15,18 +15,15 @@ scratch, calls :meth:`RunStore.set_resumed_from` to drop the copies it will reco
 
 from __future__ import annotations
 
-import datetime as dt
 import functools
-import hashlib
 import itertools
 import os
 import random
 import time
-from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
+from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
-from sqlalchemy import Engine, delete, func, insert, select, update
+from sqlalchemy import Engine, delete, func, select
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
@@ -35,21 +32,12 @@ from roboaux_lab.db import queries as q
 from roboaux_lab.db.claims import ClaimRequest, claim
 from roboaux_lab.db.engine import check_schema, display_name, make_engine, resolve_url, upsert_insert
 from roboaux_lab.db.errors import AttemptStateError, StoreError
-from roboaux_lab.db.models import (
-    FINISHED_STATES,
-    Artifact,
-    Attempt,
-    Episode,
-    Job,
-    Metric,
-    MetricKey,
-    Study,
-    StudyJob,
-    encode_float,
-)
+from roboaux_lab.db.liveness import StoreLiveness
+from roboaux_lab.db.models import Attempt, Episode, Job, Metric, Study, StudyJob
 from roboaux_lab.db.provenance import Provenance, collect_provenance
 from roboaux_lab.db.reads import StoreReads
-from roboaux_lab.db.records import ArtifactRecord, ClaimedJob
+from roboaux_lab.db.records import ClaimedJob
+from roboaux_lab.db.writes import StoreWrites
 
 T = TypeVar("T")
 _LOCK_RETRIES = 4  # on top of the 60 s busy timeout: "database is locked" should never surface
@@ -67,27 +55,7 @@ def _retryable(exc: OperationalError) -> bool:
     return code in _RETRY_SQLSTATES
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def _check_key(key: object) -> str:
-    if not isinstance(key, str) or not 0 < len(key) <= 128:
-        raise ValueError(f"metric key must be a string of 1 to 128 characters, got {key!r}")
-    return key
-
-
-def _check_epoch(epoch: object) -> int:
-    if isinstance(epoch, bool) or not isinstance(epoch, int) or epoch < 0:
-        raise ValueError(f"epoch must be a non-negative integer, got {epoch!r}")
-    return epoch
-
-
-class RunStore(StoreReads):
+class RunStore(StoreWrites, StoreLiveness, StoreReads):
     """Read and write the run store at one database URL.
 
     Cheap to create; engines open lazily, per process. Picklable, so it can be handed to spawned
@@ -329,223 +297,3 @@ class RunStore(StoreReads):
             att.resumed_from_epoch = epoch
 
         self._tx(fn)
-
-    # --- liveness ---------------------------------------------------------------------------
-
-    def heartbeat(self, attempt_ids: Sequence[int]) -> list[int]:
-        """Mark these attempts alive now.
-
-        Returns:
-            The ids that are no longer running (reaped as lost, or finished): their workers should stop.
-        """
-        ids = list(attempt_ids)
-
-        def fn(s: Session) -> list[int]:
-            alive = Attempt.id.in_(ids) & (Attempt.state == "running")
-            s.execute(update(Attempt).where(alive).values(heartbeat_at=q.utcnow()))
-            running = set(s.scalars(select(Attempt.id).where(alive)))
-            return [i for i in ids if i not in running]
-
-        return self._tx(fn) if ids else []
-
-    def reap_lost(self, stale_after_s: float, *, host: str | None = None) -> int:
-        """Settle running attempts whose worker is gone: heartbeat older than ``stale_after_s``
-        seconds, or (with ``host``) a pid on this host that no longer exists.
-
-        One that stored an epoch beyond where it started becomes ``lost`` (it resumes from its
-        checkpoint); one that did not becomes ``failed``, so that a job that kills its worker
-        before finishing an epoch is retried a bounded number of times, as when the pool sees
-        the worker die (``roboaux_lab.runner.pool``).
-
-        Args:
-            stale_after_s: Heartbeat age after which a worker counts as dead (e.g. 3 x its interval).
-            host: Also settle, at once, running attempts on this host whose pid no longer exists.
-
-        Returns:
-            How many attempts were settled (lost or failed).
-        """
-
-        def fn(s: Session) -> int:
-            now = q.utcnow()
-            running = select(
-                Attempt.id, Attempt.pid, Attempt.host, Attempt.heartbeat_at, Attempt.resumed_from_epoch
-            ).where(Attempt.state == "running")
-            stale = now - dt.timedelta(seconds=stale_after_s)
-            reasons: dict[int, tuple[str, str]] = {}
-            for att_id, pid, att_host, beat, start in s.execute(running):
-                if beat is None or beat < stale:
-                    why = f"no heartbeat for {stale_after_s:g} s"
-                elif host is not None and att_host == host and pid is not None and not _pid_alive(pid):
-                    why = f"process {pid} on {host} is gone"
-                else:
-                    continue
-                reasons[att_id] = _gone_outcome(s, att_id, start, why)
-            return sum(_settle_running(s, att_id, *outcome, now) for att_id, outcome in reasons.items())
-
-        return self._tx(fn)
-
-    def settle_gone(self, attempt_id: int, why: str) -> bool:
-        """Settle one running attempt whose worker is known to be dead, as :meth:`reap_lost`
-        does (lost after a new epoch, else failed); False if it was no longer running."""
-
-        def fn(s: Session) -> bool:
-            start = s.scalar(select(Attempt.resumed_from_epoch).where(Attempt.id == attempt_id))
-            return bool(_settle_running(s, attempt_id, *_gone_outcome(s, attempt_id, start, why), q.utcnow()))
-
-        return self._tx(fn)
-
-    # --- results ----------------------------------------------------------------------------
-
-    def log_epoch(self, attempt_id: int, epoch: int, metrics: Mapping[str, float]) -> None:
-        """Store all metrics of one epoch in one transaction; a replayed epoch overwrites.
-
-        Values may be NaN or +-inf (stored exactly). Also counts as a heartbeat.
-
-        Raises:
-            AttemptStateError: The attempt is not running.
-        """
-        epoch = _check_epoch(epoch)
-        encoded = {_check_key(k): encode_float(v) for k, v in metrics.items()}
-
-        def fn(s: Session) -> dict[str, int]:
-            self._running(s, attempt_id).heartbeat_at = q.utcnow()
-            ids = self._metric_key_ids(s, list(encoded))
-            if encoded:
-                ins = upsert_insert(s.connection(), Metric.__table__)
-                stmt = ins.on_conflict_do_update(
-                    index_elements=["attempt_id", "epoch", "key_id"],
-                    set_={"value": ins.excluded.value, "value_type": ins.excluded.value_type},
-                )
-                s.execute(
-                    stmt,
-                    [
-                        dict(attempt_id=attempt_id, epoch=epoch, key_id=ids[k], value=v, value_type=t)
-                        for k, (v, t) in encoded.items()
-                    ],
-                )
-            return ids
-
-        self._key_ids.update(self._tx(fn))  # cache only ids whose insert committed
-
-    def _metric_key_ids(self, s: Session, names: list[str]) -> dict[str, int]:
-        ids = {n: self._key_ids[n] for n in names if n in self._key_ids}
-        missing = [n for n in names if n not in ids]
-        if missing:
-            ins = upsert_insert(s.connection(), MetricKey.__table__).on_conflict_do_nothing(
-                index_elements=["name"]
-            )
-            s.execute(ins, [{"name": n} for n in missing])
-            ids.update(
-                s.execute(select(MetricKey.name, MetricKey.id).where(MetricKey.name.in_(missing))).all()
-            )
-        return ids
-
-    def log_episodes(
-        self, attempt_id: int, epoch: int, kind: str, returns: Sequence[float], lengths: Sequence[int]
-    ) -> None:
-        """Store the raw episodes of ``kind`` (e.g. "eval") finished during ``epoch``; replaces a replay's."""
-        epoch = _check_epoch(epoch)
-        if len(returns) != len(lengths):
-            raise ValueError(f"{len(returns)} returns but {len(lengths)} lengths")
-        rows = []
-        for i, (ret, length) in enumerate(zip(returns, lengths, strict=True)):
-            value, vtype = encode_float(ret)
-            rows.append(
-                dict(
-                    attempt_id=attempt_id,
-                    epoch=epoch,
-                    kind=kind,
-                    episode=i,
-                    episode_return=value,
-                    return_type=vtype,
-                    length=int(length),
-                )
-            )
-
-        def fn(s: Session) -> None:
-            self._running(s, attempt_id)
-            s.execute(
-                delete(Episode).where(
-                    Episode.attempt_id == attempt_id, Episode.epoch == epoch, Episode.kind == kind
-                )
-            )
-            if rows:
-                s.execute(insert(Episode), rows)
-
-        self._tx(fn)
-
-    def add_artifact(
-        self, attempt_id: int, kind: str, path: str | os.PathLike[str], epoch: int | None = None
-    ) -> ArtifactRecord:
-        """Record a file (e.g. kind "checkpoint") with its size and SHA-256 (hashed before the transaction).
-
-        Raises:
-            FileNotFoundError: ``path`` does not exist.
-        """
-        file = Path(path).absolute()
-        size, digest = file.stat().st_size, _sha256(file)
-
-        def fn(s: Session) -> ArtifactRecord:
-            self._running(s, attempt_id)
-            art = Artifact(
-                attempt_id=attempt_id,
-                kind=kind,
-                path=str(file),
-                epoch=epoch,
-                size_bytes=size,
-                sha256=digest,
-                created_at=q.utcnow(),
-            )
-            s.add(art)
-            s.flush()
-            return ArtifactRecord(art.id, attempt_id, kind, art.path, epoch, size, digest, art.created_at)
-
-        return self._tx(fn)
-
-    def finish_attempt(
-        self, attempt_id: int, state: str, error: str | None = None, traceback: str | None = None
-    ) -> None:
-        """End a running attempt in ``state`` (succeeded, failed, diverged, lost, interrupted, cancelled).
-
-        Raises:
-            ValueError: ``state`` is not a finished state.
-            AttemptStateError: The attempt already ended (finished attempts are immutable).
-        """
-        if state not in FINISHED_STATES:
-            raise ValueError(f"not a finished state: {state!r}; valid: {', '.join(sorted(FINISHED_STATES))}")
-
-        def fn(s: Session) -> None:
-            att = self._running(s, attempt_id)
-            now = q.utcnow()
-            att.state, att.ended_at, att.heartbeat_at = state, now, now
-            att.error, att.traceback = error, traceback
-
-        self._tx(fn)
-
-
-def _pid_alive(pid: int) -> bool:
-    """A live process with this pid; a zombie (killed, not yet reaped by its parent) is dead."""
-    import psutil
-
-    try:
-        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
-    except psutil.NoSuchProcess:
-        return False
-    except psutil.AccessDenied:
-        return True  # exists, owned by someone else
-
-
-def _gone_outcome(s: Session, attempt_id: int, start: int | None, why: str) -> tuple[str, str]:
-    """(state, error) of an attempt whose worker died: lost (resumable, free) when it stored an
-    epoch beyond where it started, failed (a counted retry) when it did not."""
-    last = q.last_epoch(s, attempt_id)
-    if last is not None and last > (start or 0):
-        return "lost", f"lost: {why} after epoch {last}; resumes from its checkpoint"
-    return "failed", f"lost before finishing an epoch: {why}"
-
-
-def _settle_running(s: Session, attempt_id: int, state: str, error: str, now: dt.datetime) -> int:
-    """End the attempt if it is still running (it may have finished meanwhile): 1, else 0."""
-    still = (Attempt.id == attempt_id) & (Attempt.state == "running")
-    done = s.execute(update(Attempt).where(still).values(state=state, ended_at=now, error=error))
-    return int(done.rowcount)  # type: ignore[attr-defined]
