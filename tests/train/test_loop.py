@@ -55,7 +55,9 @@ def test_another_seed_gives_another_curve() -> None:
     ("profile", "losses"),
     [("thesis", ALL_AUX), ("code", ALL_AUX), ("thesis", ROBOTIC)],  # ROBOTIC: hand-written aux step
 )
-def test_a_pack_gives_each_member_its_solo_curve_bit_for_bit(profile: str, losses: list[str]) -> None:
+def test_a_pack_gives_each_member_its_solo_curve_bit_for_bit(
+    profile: str, losses: list[str], kernel_path: str
+) -> None:
     cfgs = [tiny(profile, seed=s, aux__losses=losses) for s in (3, 1, 2)]
     pack = MemorySink()
     train_pack(cfgs, pack)
