@@ -2,8 +2,10 @@
 
 Layout (compute apart from drawing, as rliable keeps ``metrics``/``library`` apart from ``plot_utils``):
 
-- :mod:`~roboaux_lab.reports.frames`: store -> tidy pandas frames per figure (roles from stored configs,
-  mean and band per epoch, which cells are missing);
+- :mod:`~roboaux_lab.reports.loading`: one study's runs and curves from the store, and the errors shown;
+- :mod:`~roboaux_lab.reports.roles`: each arm's figure label, from its stored config;
+- :mod:`~roboaux_lab.reports.frames`: tidy pandas frames per figure (mean and band per epoch, which
+  cells are missing);
 - :mod:`~roboaux_lab.reports.stats`: pure numpy (bands, IQM, stratified bootstrap CIs, probability of
   improvement), randomness only from an explicit ``np.random.Generator``;
 - :mod:`~roboaux_lab.reports.palette`: one colour per arm, the same in every figure;

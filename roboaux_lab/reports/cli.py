@@ -51,7 +51,7 @@ EnvOpt = Annotated[
 
 def _reported(fn: F) -> F:
     """Nothing to draw -> its missing cells and the reason, exit 1; bad input -> one red line, exit 2."""
-    from roboaux_lab.reports.frames import NothingToDraw
+    from roboaux_lab.reports.loading import NothingToDraw
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -276,8 +276,8 @@ def all_(
     out: OutOpt = Path("reports"),
 ) -> None:
     """Everything there is data for, plus reports/index.md (figures, tables, provenance, missing cells)."""
-    from roboaux_lab.reports.frames import NothingToDraw, store_name
     from roboaux_lab.reports.index import report_all
+    from roboaux_lab.reports.loading import NothingToDraw, store_name
 
     report = report_all(study=study, db=db, key=key, band=band, formats=format or ["png"], out=out)
     for res in report.results:

@@ -21,8 +21,9 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from roboaux_lab.reports.frames import DEFAULT_KEY, GRAD_KEYS, CurveSet, SeedCurves
+from roboaux_lab.reports.frames import GRAD_KEYS, CurveSet, SeedCurves
 from roboaux_lab.reports.palette import SEED_COLOURS, arm_palette
+from roboaux_lab.reports.roles import DEFAULT_KEY
 from roboaux_lab.reports.stats import BANDS
 
 BAND_ALPHA = 0.18

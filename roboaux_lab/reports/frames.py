@@ -1,259 +1,32 @@
-"""Store -> tidy frames for each figure: which runs play which role, their curves, what is missing.
+"""Store -> tidy frames for each figure: their curves, summaries, and what is missing.
 
-Everything here reads the store through its pandas API (:func:`roboaux_lab.db.curves`,
-:func:`roboaux_lab.db.runs`) and returns long-form frames; nothing draws. Arms are mapped to figure
-roles from their *stored configs* (``aux.losses``, ``aux.apply_to``, ``norm.name``), never from
-their label strings, which only serve as a fallback when a config column is missing.
+Runs are read by :mod:`roboaux_lab.reports.loading` and given figure roles by
+:mod:`roboaux_lab.reports.roles`; everything here returns long-form frames; nothing draws.
 """
 
 from __future__ import annotations
 
 import math
-import re
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
 from roboaux_lab.reports.errors import ReportError
+from roboaux_lab.reports.loading import StudyData, load_curves, study_hint, with_labels
+from roboaux_lab.reports.roles import (
+    DEFAULT_KEY,
+    FIGURE7_SEEDS,
+    NORM_ORDER,
+    SUCCEEDED,
+    env_base,
+    norm_name,
+    role_apply,
+    role_losses,
+    thesis_env_order,
+)
 from roboaux_lab.reports.stats import BANDS, band_halfwidth
-
-DEFAULT_KEY = "rollout/return_history"
-THESIS_ENVS = ("Ant-v5", "HalfCheetah-v5", "Humanoid-v5", "HumanoidStandup-v5")
-PRIORS = ("caus", "prop", "repeat", "tc")
-"""The four robotic priors: the thesis' "all" arm (predict is not one of them)."""
-LOSS_ALIASES = {
-    "temporal_coherence": "tc",
-    "proportionality": "prop",
-    "causality": "caus",
-    "repeatability": "repeat",
-    "prediction": "predict",
-}
-NORM_ALIASES = {"no_norm": "none", "clip_norm": "clip", "init_norm": "initial", "cont_norm": "continuous"}
-NORM_ORDER = ("none", "clip", "initial", "continuous")
-FIGURE7_SEEDS = (1, 2)
-"""The thesis' figure 7 compares seeds 1 and 2 (else the first two seeds stored are drawn)."""
-NO_AUX_ARMS = {"", "no aux", "no-aux", "noaux", "none", "baseline", "no_aux"}
-
-DEFAULT_STUDIES = {
-    "figure4": "actor-critic",
-    "figure5": "individual-losses",
-    "figure6": "joint-losses",
-    "figure7": "joint-losses",
-    "figure8": "normalisers",
-    "stats": "individual-losses",
-}
-"""Each figure's default study name (``--study`` overrides)."""
-
-SUCCEEDED = ("succeeded",)
-
-
-# --- roles: arm -> figure label, from the stored config ----------------------------------------
-
-
-def _losses(row: pd.Series) -> tuple[str, ...] | None:
-    value = row.get("aux.losses")
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return None
-    if isinstance(value, str):
-        value = (value,) if value else ()
-    return tuple(sorted({LOSS_ALIASES.get(v, v) for v in value}))
-
-
-def loss_label(losses: Iterable[str]) -> str:
-    """The legend label of a set of aux losses: "no aux", "tc", ..., "all" (the four priors), "caus+tc"."""
-    names = tuple(sorted({LOSS_ALIASES.get(v, v) for v in losses}))
-    if not names:
-        return "no aux"
-    if names == PRIORS:
-        return "all"
-    return "+".join(names)
-
-
-def _arm_fallback(arm: object) -> str:
-    text = "" if arm is None or (isinstance(arm, float) and math.isnan(arm)) else str(arm)
-    return "no aux" if text.strip().lower() in NO_AUX_ARMS else text
-
-
-def role_losses(row: pd.Series) -> str:
-    """Figures 5-7 and the stats: the arm's aux losses ("no aux", "tc", ..., "all")."""
-    losses = _losses(row)
-    return _arm_fallback(row.get("arm")) if losses is None else loss_label(losses)
-
-
-def role_apply(row: pd.Series) -> str:
-    """Figure 4: "no aux", or the losses with the representation they train: "caus (actor)"."""
-    losses = _losses(row)
-    if losses is None:
-        return _arm_fallback(row.get("arm"))
-    if not losses:
-        return "no aux"
-    apply_to = row.get("aux.apply_to")
-    return f"{loss_label(losses)} ({apply_to})" if isinstance(apply_to, str) else loss_label(losses)
-
-
-def norm_name(row: pd.Series) -> str:
-    """Figure 8's column: the normaliser ("none", "clip", "initial", "continuous")."""
-    name = row.get("norm.name")
-    if isinstance(name, str):
-        return NORM_ALIASES.get(name, name)
-    head = re.split(r"[+,]", str(row.get("arm") or ""))[0].strip()  # "clip + caus", "clip, no aux"
-    return NORM_ALIASES.get(head, head or "?")
-
-
-def env_base(env_id: str) -> str:
-    """ "Humanoid-v5" -> "Humanoid" (so v4 runs still fill the Humanoid panel)."""
-    head, sep, tail = env_id.rpartition("-v")
-    return head if sep and tail.isdigit() else env_id
-
-
-def thesis_env_order(envs: Iterable[str]) -> list[str]:
-    """Panels in the thesis' order (Ant, HalfCheetah, Humanoid, HumanoidStandup), then any others.
-
-    A thesis env with no runs keeps its panel under its v5 id, so the figure shows what is missing.
-    """
-    envs = sorted(set(envs))
-    out = []
-    for default in THESIS_ENVS:
-        found = [e for e in envs if env_base(e) == env_base(default)]
-        out += found or [default]
-    return out + [e for e in envs if e not in out]
-
-
-# --- loading -------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class StudyData:
-    """One study's runs (one row per job and arm, config flattened) and the store's display name."""
-
-    study: str
-    db: str | None
-    where: str
-    runs: pd.DataFrame
-
-    def plotted(self, states: Sequence[str] = SUCCEEDED) -> pd.DataFrame:
-        return self.runs[self.runs["state"].isin(states)]
-
-
-def store_name(db: str | None) -> str:
-    from roboaux_lab.db import resolve_url
-    from roboaux_lab.db.engine import display_name
-
-    return display_name(resolve_url(db))
-
-
-def study_hint(study: str, env: str | None = None) -> str:
-    """The command that would produce a study's (or one env's) runs; NAME@BUDGET is NAME run
-    with --budget BUDGET."""
-    name, _, budget = study.partition("@")
-    flags = (f" --budget {budget}" if budget else "") + (f" --env {env}" if env else "")
-    return f"roboaux study run {name}{flags}"
-
-
-class NothingToDraw(ReportError):
-    """Nothing at all can be drawn: no store, no runs in it, none in the study, or none finished.
-
-    ``missing`` holds one line per expected cell that has no data (for the console).
-    """
-
-    def __init__(self, message: str, missing: Sequence[str] = ()) -> None:
-        super().__init__(message)
-        self.missing = list(missing)
-
-
-def load_study(study: str, db: str | None) -> StudyData:
-    """Read one study's runs from the store.
-
-    Raises:
-        ReportError: If the store holds no runs at all, or none for ``study`` (the message names the
-            store and the command to run).
-        StoreNotFoundError: If the database file does not exist.
-    """
-    from roboaux_lab.db import StoreNotFoundError, runs
-
-    where = store_name(db)
-    try:
-        df = runs(study=study, db=db)
-    except StoreNotFoundError:
-        raise NothingToDraw(f"there is no store at {where}; run {study_hint(study)}") from None
-    if df.empty and "@" not in study:
-        # `study run NAME --budget smoke` stores NAME@smoke, so a smoke run never mixes with the
-        # real one; with no runs of NAME itself, draw its budget variant with the most runs.
-        every = runs(db=db)
-        variants = every[every["study"].astype(str).str.startswith(study + "@")]
-        if not variants.empty:
-            study = str(variants["study"].value_counts().sort_index().idxmax())
-            df = runs(study=study, db=db)
-    if df.empty:
-        every = runs(db=db)
-        if every.empty:
-            raise NothingToDraw(f"the store at {where} holds no runs; run {study_hint(study)}")
-        have = sorted({s for s in every["study"].dropna().unique() if s})
-        raise NothingToDraw(
-            f"the store at {where} holds no runs of study {study!r} (it has: {', '.join(have) or 'none'}); "
-            f"run {study_hint(study)}"
-        )
-    return StudyData(study=study, db=db, where=where, runs=df)
-
-
-def with_labels(
-    runs: pd.DataFrame, role: Callable[[pd.Series], str], within: Sequence[str] = ("env",)
-) -> pd.DataFrame:
-    """``runs`` plus a ``label`` column (the figure role of each run's arm).
-
-    Two different arms that map to one role within one panel (``within``: e.g. the same losses
-    under two profiles on one env) stay apart as ``"label [arm]"``, so seeds of different configs
-    are never averaged together.
-    """
-    out = runs.copy()
-    out["label"] = [role(r) for _, r in out.iterrows()] if len(out) else pd.Series(dtype=object)
-    if out.empty:
-        return out
-    arms = out.groupby([*within, "label"])["arm"].transform("nunique")
-    clash = arms > 1
-    out.loc[clash, "label"] = [
-        f"{lab} [{arm}]" for lab, arm in zip(out.loc[clash, "label"], out.loc[clash, "arm"], strict=True)
-    ]
-    return out
-
-
-def load_curves(data: StudyData, keys: Sequence[str], labelled: pd.DataFrame) -> pd.DataFrame:
-    """The long frame (study, arm, env, seed, job, epoch, key, value, label) of the plotted runs.
-
-    Raises:
-        ReportError: If none of ``keys`` is stored for the study (the message lists the stored keys).
-    """
-    from roboaux_lab.db import curves
-
-    df = curves(study=data.study, keys=list(keys), db=data.db)
-    jobs = labelled[["job", "arm", "label"]].drop_duplicates()
-    df = df.merge(jobs, on=["job", "arm"], how="inner")
-    if df.empty and len(data.plotted()):
-        stored = stored_keys(data)
-        raise ReportError(
-            f"no stored values of {', '.join(map(repr, keys))} in study {data.study!r}; "
-            f"stored keys: {', '.join(stored) or 'none'}"
-        )
-    return df
-
-
-def stored_keys(data: StudyData) -> list[str]:
-    from roboaux_lab.db import curves
-
-    return sorted(curves(study=data.study, db=data.db)["key"].unique())
-
-
-def check_key(data: StudyData, key: str) -> None:
-    """Raise a ReportError listing the stored keys if ``key`` is not stored for any succeeded run."""
-    from roboaux_lab.db import curves
-
-    if len(data.plotted()) and curves(study=data.study, keys=[key], db=data.db).empty:
-        raise ReportError(
-            f"unknown key {key!r} for study {data.study!r}; stored keys: {', '.join(stored_keys(data))}"
-        )
-
 
 # --- summaries ------------------------------------------------------------------------------------
 

@@ -15,8 +15,7 @@ from typing import Any
 
 import pandas as pd
 
-from roboaux_lab.reports import frames as fr
-from roboaux_lab.reports import make
+from roboaux_lab.reports import loading, make, roles
 from roboaux_lab.reports.errors import ReportError
 from roboaux_lab.reports.tables import markdown
 
@@ -70,7 +69,7 @@ def provenance(attempts: Sequence[int], db: str | None) -> pd.DataFrame:
 def _try(report: Report, name: str, fn: Callable[[], Any]) -> make.Result | None:
     try:
         res = fn()
-    except fr.NothingToDraw as e:
+    except loading.NothingToDraw as e:
         report.skipped[name] = [str(e), *e.missing]
         return None
     except ReportError as e:
@@ -85,7 +84,7 @@ def report_all(
     *,
     study: str | None = None,
     db: str | None = None,
-    key: str = fr.DEFAULT_KEY,
+    key: str = roles.DEFAULT_KEY,
     band: str = "t68",
     formats: Sequence[str] = ("png",),
     out: Path = Path("reports"),
@@ -102,7 +101,7 @@ def report_all(
     make.check_band(band)
     formats = make.check_formats(formats)
     report = Report()
-    arch_study = study or fr.DEFAULT_STUDIES["figure5"]
+    arch_study = study or roles.DEFAULT_STUDIES["figure5"]
     for name in ("figure1", "figure2"):
         drawn = _try(
             report,
@@ -120,7 +119,7 @@ def report_all(
         _try(report, name, fig)
     _try(report, "table1", partial(make.table1, studies=[study] if study else None, db=db, out=out, csv=True))
     for s in [study] if study else STATS_STUDIES:
-        name = "stats" if s in (study, fr.DEFAULT_STUDIES["stats"]) else f"stats-{s}"
+        name = "stats" if s in (study, roles.DEFAULT_STUDIES["stats"]) else f"stats-{s}"
         _try(
             report,
             name,
@@ -150,7 +149,7 @@ def write_index(report: Report, *, out: Path, db: str | None, key: str, band: st
     out.mkdir(parents=True, exist_ok=True)
     lines = [
         "# roboaux-lab report\n",
-        f"Store: `{fr.store_name(db)}` · y axis: `{key}` · band: {BANDS[band]}.\n",
+        f"Store: `{loading.store_name(db)}` · y axis: `{key}` · band: {BANDS[band]}.\n",
     ]
     by_name = {r.name: r for r in report.results}
     for name in make.FIGURES:

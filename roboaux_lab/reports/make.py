@@ -16,6 +16,7 @@ import matplotlib as mpl
 from matplotlib.figure import Figure
 
 from roboaux_lab.reports import frames as fr
+from roboaux_lab.reports import loading, roles
 from roboaux_lab.reports.errors import ReportError
 from roboaux_lab.reports.stats import BANDS
 
@@ -105,7 +106,7 @@ def architecture_sizes(study: str | None, db: str | None, env: str | None) -> tu
 
     net, env_id, source = NetConfig(), env or DEFAULT_ENV, "default config"
     if study is not None:
-        data = fr.load_study(study, db)
+        data = loading.load_study(study, db)
         same_env = data.runs[data.runs["env"] == env] if env else data.runs.iloc[:0]
         row = (same_env if len(same_env) else data.runs).iloc[0]
         net = NetConfig(
@@ -142,14 +143,14 @@ def renders(
     """Figure 3: offscreen renders of the envs (default: the thesis' four, v5)."""
     from roboaux_lab.reports.render import figure3, render_envs
 
-    ids = list(envs or fr.THESIS_ENVS)
+    ids = list(envs or roles.THESIS_ENVS)
     paths = save(figure3(render_envs(ids)), out, "figure3", formats)
     return Result("figure3", paths, [], None, CAPTIONS["figure3"], "MuJoCo offscreen (EGL), 480x360")
 
 
 # --- figures 4-8: from the store ---------------------------------------------------------------------
 
-CURVE_FRAMES: dict[str, Callable[[fr.StudyData, str, str], fr.CurveSet]] = {
+CURVE_FRAMES: dict[str, Callable[[loading.StudyData, str, str], fr.CurveSet]] = {
     "figure4": fr.figure4_frames,
     "figure5": fr.figure5_frames,
     "figure6": fr.figure6_frames,
@@ -157,7 +158,7 @@ CURVE_FRAMES: dict[str, Callable[[fr.StudyData, str, str], fr.CurveSet]] = {
 }
 
 
-def _attempts(data: fr.StudyData) -> list[int]:
+def _attempts(data: loading.StudyData) -> list[int]:
     plotted = data.plotted()
     return sorted(int(a) for a in plotted["attempt"].dropna().unique())
 
@@ -167,7 +168,7 @@ def curve_figure(
     *,
     study: str | None = None,
     db: str | None = None,
-    key: str = fr.DEFAULT_KEY,
+    key: str = roles.DEFAULT_KEY,
     band: str = "t68",
     formats: Sequence[str] = ("png",),
     out: Path = Path("reports"),
@@ -184,9 +185,9 @@ def curve_figure(
 
     check_band(band)
     check_formats(formats)
-    study = study or fr.DEFAULT_STUDIES[name]
-    data = fr.load_study(study, db)
-    fr.check_key(data, key)
+    study = study or roles.DEFAULT_STUDIES[name]
+    data = loading.load_study(study, db)
+    loading.check_key(data, key)
     if name == "figure7":
         sc = fr.figure7_frames(data, key, seeds)
         missing, empty = sc.missing, sc.curves.empty
@@ -200,9 +201,9 @@ def curve_figure(
         fig_fn = partial(figures.figure8 if name == "figure8" else figures.curves_figure, cs)
         detail = f"study {study!r}; y = {key}; {figures.seed_note(cs) or 'no seeds'}"
     if empty:
-        raise fr.NothingToDraw(
+        raise loading.NothingToDraw(
             f"{name}: no finished runs to draw in study {study!r} at {data.where}; "
-            f"run {fr.study_hint(study)}",
+            f"run {loading.study_hint(study)}",
             missing,
         )
     paths = save(fig_fn(), out, name, formats)
@@ -262,7 +263,7 @@ def score_stats(
     *,
     study: str | None = None,
     db: str | None = None,
-    key: str = fr.DEFAULT_KEY,
+    key: str = roles.DEFAULT_KEY,
     last: int = 10,
     reps: int = 10_000,
     seed: int = 0,
@@ -277,12 +278,12 @@ def score_stats(
 
     if last < 1 or reps < 100:
         raise ReportError(f"need --last >= 1 and --reps >= 100, got {last} and {reps}")
-    study = study or fr.DEFAULT_STUDIES["stats"]
-    data = fr.load_study(study, db)
+    study = study or roles.DEFAULT_STUDIES["stats"]
+    data = loading.load_study(study, db)
     scores = tables.final_frame(data, key, last)
     if scores.empty:
-        raise fr.NothingToDraw(
-            f"stats: no finished runs in study {study!r} at {data.where}; run {fr.study_hint(study)}"
+        raise loading.NothingToDraw(
+            f"stats: no finished runs in study {study!r} at {data.where}; run {loading.study_hint(study)}"
         )
     table = tables.score_table(scores, reps=reps, seed=seed)
     text = tables.score_markdown(table, study=study, key=key, last=last, reps=reps, seed=seed)
@@ -291,7 +292,7 @@ def score_stats(
         f"{name} {r.env} / {r.label}: seed {r.seed} has a non-finite final score, left out"
         for r in bad.itertuples()
     ]
-    labelled = fr.with_labels(data.runs, fr.role_losses)
+    labelled = loading.with_labels(data.runs, roles.role_losses)
     left_out = labelled[labelled["state"] != "succeeded"]
     for (env, label), rows in left_out.groupby(["env", "label"]):
         counts = ", ".join(f"{n} {s}" for s, n in sorted(rows["state"].value_counts().items()))

@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 
 from roboaux_lab.quiet import quiet_fds
 from roboaux_lab.reports.errors import ReportError
-from roboaux_lab.reports.frames import THESIS_ENVS
+from roboaux_lab.reports.roles import THESIS_ENVS
 
 EGL_PACKAGES = "libegl1 libegl-mesa0 libgl1-mesa-dri"
 WIDTH, HEIGHT = 480, 360

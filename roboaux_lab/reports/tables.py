@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-from roboaux_lab.reports import frames as fr
+from roboaux_lab.reports import loading, roles
 from roboaux_lab.reports import stats as st
 from roboaux_lab.reports.errors import ReportError
 from roboaux_lab.reports.palette import arm_order
@@ -101,19 +101,19 @@ def plotted_runs(studies: Sequence[str] | None, db: str | None) -> tuple[pd.Data
     try:
         every = runs(db=db)
     except StoreNotFoundError:
-        raise fr.NothingToDraw(
-            f"there is no store at {fr.store_name(db)}; run roboaux study run ..."
+        raise loading.NothingToDraw(
+            f"there is no store at {loading.store_name(db)}; run roboaux study run ..."
         ) from None
     have = set(every["study"].dropna())
     chosen = (
-        list(studies) if studies else [s for s in dict.fromkeys(fr.DEFAULT_STUDIES.values()) if s in have]
+        list(studies) if studies else [s for s in dict.fromkeys(roles.DEFAULT_STUDIES.values()) if s in have]
     )
     df = every[every["study"].isin(chosen)] if chosen else every
     df = df[df["state"] == "succeeded"].drop_duplicates("job")
     if df.empty:
-        where = fr.store_name(db)
+        where = loading.store_name(db)
         scope = f"studies {', '.join(chosen)}" if chosen else "any study"
-        raise fr.NothingToDraw(
+        raise loading.NothingToDraw(
             f"the store at {where} holds no succeeded runs of {scope}; run roboaux study run ..."
         )
     return df, chosen
@@ -182,7 +182,7 @@ def table1_markdown(runs: pd.DataFrame, studies: Sequence[str]) -> str:
 # --- does an aux loss help? ------------------------------------------------------------------------
 
 
-def final_frame(data: fr.StudyData, key: str = fr.DEFAULT_KEY, last: int = 10) -> pd.DataFrame:
+def final_frame(data: loading.StudyData, key: str = roles.DEFAULT_KEY, last: int = 10) -> pd.DataFrame:
     """Final score per run: the mean of ``key`` over its last ``last`` epochs, with its arm label.
 
     Returns:
@@ -190,8 +190,8 @@ def final_frame(data: fr.StudyData, key: str = fr.DEFAULT_KEY, last: int = 10) -
     """
     from roboaux_lab.db import final_scores
 
-    fr.check_key(data, key)
-    labelled = fr.with_labels(data.runs, fr.role_losses)
+    loading.check_key(data, key)
+    labelled = loading.with_labels(data.runs, roles.role_losses)
     scores = final_scores(study=data.study, key=key, last=last, db=data.db)
     df = scores.merge(labelled[["job", "arm", "label"]], on=["job", "arm"], how="inner")
     return df[["env", "label", "seed", "job", "score", "epochs"]]
@@ -221,7 +221,7 @@ def score_table(
     """
     ok = scores[np.isfinite(scores["score"].to_numpy(dtype=float))]
     rows: list[dict[str, object]] = []
-    envs = fr.thesis_env_order(ok["env"].unique())
+    envs = roles.thesis_env_order(ok["env"].unique())
     labels = arm_order(ok["label"].unique())
     for env in envs:
         base = ok[(ok["env"] == env) & (ok["label"] == baseline)]["score"].to_numpy(dtype=float)

@@ -12,7 +12,7 @@ from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from report_helpers import EPOCHS, SEEDS, t_84_df2, value
 
-from roboaux_lab.reports import figures, frames, make
+from roboaux_lab.reports import figures, frames, loading, make
 from roboaux_lab.reports.palette import FIXED
 
 
@@ -52,7 +52,7 @@ def band_edges(ax, colour: str) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.fixture(scope="module")
 def fig5(store_url: str) -> tuple[Figure, frames.CurveSet]:
-    cs = frames.figure5_frames(frames.load_study("individual-losses", store_url))
+    cs = frames.figure5_frames(loading.load_study("individual-losses", store_url))
     return figures.curves_figure(cs), cs
 
 
@@ -92,7 +92,7 @@ def test_figure5_says_what_is_missing(fig5: tuple[Figure, frames.CurveSet]) -> N
 
 @pytest.mark.parametrize("band", ["std", "ci95"])
 def test_other_bands(store_url: str, band: str) -> None:
-    cs = frames.figure5_frames(frames.load_study("individual-losses", store_url), band=band)
+    cs = frames.figure5_frames(loading.load_study("individual-losses", store_url), band=band)
     rows = cs.summary[(cs.summary["panel"] == "Ant-v5") & (cs.summary["label"] == "tc")]
     _, lo, hi = expected_band("tc", band)
     np.testing.assert_allclose(rows["lower"], lo)
@@ -101,7 +101,7 @@ def test_other_bands(store_url: str, band: str) -> None:
 
 
 def test_figure4_roles_from_apply_to(store_url: str) -> None:
-    cs = frames.figure4_frames(frames.load_study("actor-critic", store_url))
+    cs = frames.figure4_frames(loading.load_study("actor-critic", store_url))
     fig = figures.curves_figure(cs)
     assert [ax.get_title() for ax in fig.axes] == ["Humanoid-v5"]
     assert legend_texts(fig) == ["no aux", "caus (actor)", "caus (critic)", "caus (both)"]
@@ -114,7 +114,7 @@ def test_figure4_roles_from_apply_to(store_url: str) -> None:
 
 
 def test_figure6_and_7(store_url: str) -> None:
-    data = frames.load_study("joint-losses", store_url)
+    data = loading.load_study("joint-losses", store_url)
     fig6 = figures.curves_figure(frames.figure6_frames(data))
     assert legend_texts(fig6) == ["no aux", "all"]
     hum = panel(fig6, "Humanoid-v5")
@@ -135,7 +135,7 @@ def test_figure6_and_7(store_url: str) -> None:
 
 
 def test_figure8_norms_and_gradients(store_url: str) -> None:
-    cs = frames.figure8_frames(frames.load_study("normalisers", store_url))
+    cs = frames.figure8_frames(loading.load_study("normalisers", store_url))
     assert cs.panels == ["none", "clip", "initial", "continuous"]
     fig = figures.figure8(cs)
     assert legend_texts(fig) == ["no aux", "caus"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from roboaux_lab.reports import frames
+from roboaux_lab.reports import frames, loading, roles
 from roboaux_lab.reports.palette import FIXED, arm_colour, arm_order, arm_palette
 
 
@@ -14,40 +14,40 @@ def row(**kw: object) -> pd.Series:
 
 
 def test_roles_come_from_the_config() -> None:
-    assert frames.role_losses(row(arm="x", **{"aux.losses": ()})) == "no aux"
-    assert frames.role_losses(row(arm="x", **{"aux.losses": ("causality",)})) == "caus"
-    assert frames.role_losses(row(arm="x", **{"aux.losses": ("tc", "repeat", "prop", "caus")})) == "all"
-    assert frames.role_losses(row(arm="x", **{"aux.losses": ("tc", "caus")})) == "caus+tc"
+    assert roles.role_losses(row(arm="x", **{"aux.losses": ()})) == "no aux"
+    assert roles.role_losses(row(arm="x", **{"aux.losses": ("causality",)})) == "caus"
+    assert roles.role_losses(row(arm="x", **{"aux.losses": ("tc", "repeat", "prop", "caus")})) == "all"
+    assert roles.role_losses(row(arm="x", **{"aux.losses": ("tc", "caus")})) == "caus+tc"
     assert (
-        frames.role_apply(row(arm="x", **{"aux.losses": ("caus",), "aux.apply_to": "critic"}))
+        roles.role_apply(row(arm="x", **{"aux.losses": ("caus",), "aux.apply_to": "critic"}))
         == "caus (critic)"
     )
-    assert frames.norm_name(row(arm="x", **{"norm.name": "cont_norm"})) == "continuous"
+    assert roles.norm_name(row(arm="x", **{"norm.name": "cont_norm"})) == "continuous"
 
 
 def test_roles_fall_back_to_the_arm_label() -> None:
-    assert frames.role_losses(row(arm="prop")) == "prop"
-    assert frames.role_losses(row(arm="No Aux")) == "no aux"
-    assert frames.norm_name(row(arm="clip + caus")) == "clip"
-    assert frames.norm_name(row(arm="init_norm, no aux")) == "initial"
+    assert roles.role_losses(row(arm="prop")) == "prop"
+    assert roles.role_losses(row(arm="No Aux")) == "no aux"
+    assert roles.norm_name(row(arm="clip + caus")) == "clip"
+    assert roles.norm_name(row(arm="init_norm, no aux")) == "initial"
 
 
 def test_clashing_arms_stay_apart() -> None:
     runs = pd.DataFrame(
         {"arm": ["a", "b", "c"], "env": ["E", "E", "F"], "aux.losses": [("tc",), ("tc",), ("tc",)]}
     )
-    assert frames.with_labels(runs, frames.role_losses)["label"].tolist() == ["tc [a]", "tc [b]", "tc"]
+    assert loading.with_labels(runs, roles.role_losses)["label"].tolist() == ["tc [a]", "tc [b]", "tc"]
 
 
 def test_env_order_and_versions() -> None:
-    assert frames.thesis_env_order(["Humanoid-v4", "Walker2d-v5"]) == [
+    assert roles.thesis_env_order(["Humanoid-v4", "Walker2d-v5"]) == [
         "Ant-v5",
         "HalfCheetah-v5",
         "Humanoid-v4",
         "HumanoidStandup-v5",
         "Walker2d-v5",
     ]
-    assert frames.env_base("HumanoidStandup-v5") == "HumanoidStandup"
+    assert roles.env_base("HumanoidStandup-v5") == "HumanoidStandup"
 
 
 def test_palette_is_the_thesis_order_and_stable() -> None:
@@ -67,23 +67,23 @@ def test_palette_is_the_thesis_order_and_stable() -> None:
 
 
 def test_empty_and_missing_stores(empty_url: str, tmp_path) -> None:
-    with pytest.raises(frames.NothingToDraw, match="holds no runs; run roboaux study run individual-losses"):
-        frames.load_study("individual-losses", empty_url)
-    with pytest.raises(frames.NothingToDraw, match="there is no store at"):
-        frames.load_study("individual-losses", str(tmp_path / "nope.sqlite"))
+    with pytest.raises(loading.NothingToDraw, match="holds no runs; run roboaux study run individual-losses"):
+        loading.load_study("individual-losses", empty_url)
+    with pytest.raises(loading.NothingToDraw, match="there is no store at"):
+        loading.load_study("individual-losses", str(tmp_path / "nope.sqlite"))
 
 
 def test_unknown_study_lists_the_stored_ones(store_url: str) -> None:
     with pytest.raises(
-        frames.NothingToDraw, match=r"no runs of study 'nope'.*actor-critic, individual-losses"
+        loading.NothingToDraw, match=r"no runs of study 'nope'.*actor-critic, individual-losses"
     ):
-        frames.load_study("nope", store_url)
+        loading.load_study("nope", store_url)
 
 
 def test_unknown_key_lists_the_stored_keys(store_url: str) -> None:
-    data = frames.load_study("individual-losses", store_url)
+    data = loading.load_study("individual-losses", store_url)
     with pytest.raises(frames.ReportError, match="stored keys: grads/actor, rollout/return_history"):
-        frames.check_key(data, "eval/return")
+        loading.check_key(data, "eval/return")
 
 
 def test_a_study_without_runs_falls_back_to_its_budget_variant(tmp_path: object) -> None:
@@ -102,8 +102,8 @@ def test_a_study_without_runs_falls_back_to_its_budget_variant(tmp_path: object)
         st.add_jobs([cfg("Ant-v5", [], 5)], "individual-losses@quick", ["no aux"])
         claim_all(st, "individual-losses@smoke", lambda c, e: {KEY: float(e)})
         claim_all(st, "individual-losses@quick", lambda c, e: {KEY: float(e)})
-    data = frames.load_study("individual-losses", url)
+    data = loading.load_study("individual-losses", url)
     assert data.study == "individual-losses@smoke"
     assert sorted(data.runs["seed"]) == [0, 1]
-    with pytest.raises(frames.NothingToDraw, match="individual-losses@smoke"):
-        frames.load_study("joint-losses", url)
+    with pytest.raises(loading.NothingToDraw, match="individual-losses@smoke"):
+        loading.load_study("joint-losses", url)

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from report_helpers import EPOCHS, SEEDS, value
 
-from roboaux_lab.reports import frames, tables
+from roboaux_lab.reports import loading, tables
 
 
 def test_table1_reads_the_configs_of_the_plotted_runs(store_url: str) -> None:
@@ -55,7 +55,7 @@ def test_score_table_by_hand() -> None:
 
 
 def test_stats_from_the_store(store_url: str) -> None:
-    data = frames.load_study("individual-losses", store_url)
+    data = loading.load_study("individual-losses", store_url)
     scores = tables.final_frame(data, last=2)
     ant_tc = scores[(scores["env"] == "Ant-v5") & (scores["label"] == "tc")].sort_values("seed")
     np.testing.assert_allclose(ant_tc["score"], [np.mean([value("tc", s, e) for e in (3, 4)]) for s in SEEDS])
