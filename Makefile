@@ -38,6 +38,7 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check roboaux_lab tests bench
+	$(BIN)/mypy roboaux_lab
 
 clean:
 	rm -rf $(VENV)

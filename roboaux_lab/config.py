@@ -394,7 +394,7 @@ def _keys(tp: type) -> list[str]:
     hints = get_type_hints(tp)
     for f in fields(tp):
         sub = hints[f.name]
-        if dataclasses.is_dataclass(sub):
+        if isinstance(sub, type) and dataclasses.is_dataclass(sub):
             out += [f"{f.name}.{k}" for k in _keys(sub)]
         else:
             out.append(f.name)

@@ -19,10 +19,12 @@ class NumpyActor:
 
     def __init__(self, p: Params) -> None:
         arr = {k: v.detach().numpy() for k, v in p.items()}
-        self.layers = []
+        self.layers: list[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]] = []
         i = 0
         while f"repr.{i}.w" in arr:
-            self.layers.append(tuple(arr.get(f"repr.{i}.{k}") for k in ("w", "b", "ln_g", "ln_b")))
+            self.layers.append(
+                (arr[f"repr.{i}.w"], arr[f"repr.{i}.b"], arr.get(f"repr.{i}.ln_g"), arr.get(f"repr.{i}.ln_b"))
+            )
             i += 1
         self.head = (arr["pi.w"], arr["pi.b"])
 

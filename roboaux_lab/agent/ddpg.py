@@ -229,13 +229,14 @@ class PackAgent:
             )
         )
         rep = (lambda t: t.repeat(n, *([1] * (t.dim() - 1)))) if n > 1 else (lambda t: t)
-        data = [rep(t) for t in (b.act, b.actk, b.rew, b.rewk)]
+        act, actk, rew, rewk = (rep(t) for t in (b.act, b.actk, b.rew, b.rewk))
         mask, obs1 = (rep(b.mask) if b.mask is not None else None), rep(b.obs1)
         out: dict[str, Tensor] = {}
         for name, loss in self.losses.items():
             heads = [self.heads.get(f"{o}/{name}") for o in owners]
             head = _cat_params(heads, list(heads[0])) if heads[0] is not None else None  # type: ignore[arg-type]
-            x_ = AuxBatch(zs["z0"], zs.get("z1"), zs.get("zk"), zs.get("zk1"), *data, mask, obs1, head)
+            zz = (zs["z0"], zs.get("z1"), zs.get("zk"), zs.get("zk1"))
+            x_ = AuxBatch(*zz, act, actk, rew, rewk, mask, obs1, head)
             for o, v in zip(owners, loss(x_, self.cfg.aux.lam).chunk(n), strict=True):
                 out[f"{o}/{name}"] = v
         return out

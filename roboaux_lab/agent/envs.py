@@ -94,7 +94,7 @@ def get_env_state(env: gym.Env[Any, Any]) -> dict[str, Any]:
 
 
 def set_env_state(env: gym.Env[Any, Any], state: dict[str, Any]) -> None:
-    u = env.unwrapped
+    u: Any = env.unwrapped  # a MujocoEnv has model and data; gym.Env does not declare them
     for w, fields in zip(_wrappers(env), state["wrappers"], strict=True):
         for k, v in fields.items():
             setattr(w, k, v)

@@ -141,5 +141,5 @@ def _load_rows(path: Path, target: np.ndarray, s: int, count: int, rows: int, ca
     with path.open("rb") as fh:
         fh.seek((rows - keep) * row_bytes)
         for view in _rows(target, s, count - keep, count, capacity):  # straight into the ring
-            if fh.readinto(memoryview(view).cast("B")) != view.nbytes:
+            if fh.readinto(view.data.cast("B")) != view.nbytes:
                 raise CheckpointError(f"replay file {path} ended early")

@@ -27,7 +27,7 @@ def cfg_of(**overrides: Any) -> RunConfig:
 
 def build(name: str, **overrides: Any) -> Normaliser:
     cfg = cfg_of(norm__name=name, **overrides)
-    return NORMALISERS.get(name)(cfg)  # type: ignore[call-arg]
+    return NORMALISERS.get(name)(cfg)
 
 
 # --- none -------------------------------------------------------------------------------------
@@ -211,7 +211,7 @@ def test_initial_legacy_shared_uses_critic_constant() -> None:
 
 def test_initial_legacy_shared_comes_with_code_profile() -> None:
     cfg = make_config(profile="code", overrides={"norm.name": "initial"})
-    n = NORMALISERS.get("initial")(cfg)  # type: ignore[call-arg]
+    n = NORMALISERS.get("initial")(cfg)
     n.calibrate({"critic/tc": t([2.0]), "actor/tc": t([8.0])})
     assert_close(n.aux(t([4.0]), "actor/tc"), t([4 / (2 + 1e-12)]))
 
@@ -245,7 +245,7 @@ def test_stateless_normalisers_state_dict() -> None:
 
 def _norm_and_cfg(norm: str, **overrides: Any) -> tuple[Normaliser, RunConfig]:
     cfg = cfg_of(norm__name=norm, aux__losses=["tc", "caus"], **overrides)
-    return NORMALISERS.get(norm)(cfg), cfg  # type: ignore[call-arg]
+    return NORMALISERS.get(norm)(cfg), cfg
 
 
 RAW = {"critic/tc": t([2.0, 1.0]), "critic/caus": t([4.0, 3.0])}
@@ -346,7 +346,7 @@ def test_stacked_slopes_weigh_and_average_like_combine_aux_by_hand() -> None:
         aux__losses=["caus", "tc"],
         aux__weights={"tc": 3.0},
     )
-    n = NORMALISERS.get("continuous")(cfg)  # type: ignore[call-arg]
+    n = NORMALISERS.get("continuous")(cfg)
     w = term_weights(["caus", "tc"], n, cfg).to(F64)
     slopes = stacked_slopes(t([[[2.0]], [[-1.0]]]), ["caus", "tc"], ["critic"], n, w)
     # ratio: 0.5 * (N(caus) + 3 N(tc)) / 2, N' = 1 / (|L| + 0.5)
@@ -358,7 +358,7 @@ def test_stacked_slopes_are_the_gradients_of_combine_aux(name: str) -> None:
     from roboaux_lab.losses.combine import stacked_slopes, term_weights
 
     cfg = cfg_of(norm__name=name, norm__eps=0.5, aux__losses=["caus", "tc"], aux__weights={"tc": 3.0})
-    n = NORMALISERS.get(name)(cfg)  # type: ignore[call-arg]
+    n = NORMALISERS.get(name)(cfg)
     values = t([[[2.0, -1.0], [0.5, 4.0]], [[-3.0, 1.5], [0.25, 8.0]]])  # (loss, owner, member)
     names, owners = ["caus", "tc"], ["actor", "critic"]
     raw = {f"{o}/{m}": values[i, j] for i, m in enumerate(names) for j, o in enumerate(owners)}

@@ -92,4 +92,4 @@ def slope_of(fn: Callable[[Tensor], Tensor], loss: Tensor) -> Tensor | float:
     return d
 
 
-NORMALISERS: Registry[type[Normaliser]] = Registry("normaliser")
+NORMALISERS: Registry[Callable[[RunConfig], Normaliser]] = Registry("normaliser")  # classes taking cfg
