@@ -127,16 +127,20 @@ def reset() -> None:
 def _check(t: Tensor, name: str) -> None:
     import torch
 
-    if t.dtype != torch.float32 or not t.is_contiguous():
-        raise ValueError(f"{name}: the C kernels need contiguous float32, got {t.dtype} {t.stride()}")
+    if t.dtype != torch.float32 or not t.is_contiguous() or t.device.type != "cpu":
+        raise ValueError(
+            f"{name}: the C kernels need contiguous float32 on the CPU, got {t.dtype} {t.stride()} {t.device}"
+        )
 
 
-def _member_stride(t: Tensor, name: str) -> int:
-    """Member stride of a (N, 1, D) parameter view whose rows are contiguous."""
+def _member_stride(t: Tensor, name: str, n: int, d: int) -> int:
+    """Member stride of an (n, 1, d) parameter view whose rows are contiguous."""
     import torch
 
-    if t.dtype != torch.float32 or t.stride(-1) != 1:
-        raise ValueError(f"{name}: the C kernels need float32 rows of stride 1, got {t.stride()}")
+    if t.dtype != torch.float32 or t.stride(-1) != 1 or t.device.type != "cpu":
+        raise ValueError(f"{name}: the C kernels need float32 CPU rows of stride 1, got {t.stride()}")
+    if tuple(t.shape) != (n, 1, d):
+        raise ValueError(f"{name}: shape {tuple(t.shape)}, the kernels need {(n, 1, d)}")
     return t.stride(0)
 
 
@@ -156,9 +160,9 @@ def ln_relu_fwd(
         d,
         h.data_ptr(),
         gamma.data_ptr(),
-        _member_stride(gamma, "gamma"),
+        _member_stride(gamma, "gamma", n, d),
         beta.data_ptr(),
-        _member_stride(beta, "beta"),
+        _member_stride(beta, "beta", n, d),
         eps,
         out.data_ptr(),
         mean.data_ptr(),
@@ -183,9 +187,15 @@ def ln_relu_bwd(
     import torch
 
     gy = gy.contiguous()
-    for t, name in ((out, "out"), (h, "h"), (mean, "mean"), (rstd, "rstd")):
+    for t, name in ((gy, "gy"), (out, "out"), (h, "h"), (mean, "mean"), (rstd, "rstd")):
         _check(t, name)
     n, b, d = h.shape
+    if gy.shape != h.shape or out.shape != h.shape or mean.shape != (n, b) or rstd.shape != (n, b):
+        raise ValueError(
+            f"shapes gy {tuple(gy.shape)}, out {tuple(out.shape)} and stats do not match h {(n, b, d)}"
+        )
+    if rows is not None and not 0 <= rows <= b:
+        raise ValueError(f"rows={rows} outside [0, {b}]")
     dh = torch.empty_like(h)
     grads = tuple(torch.empty(n, 1, d) for _ in range(3)) if params else None
     ptrs = [g.data_ptr() for g in grads] if grads is not None else [None, None, None]
@@ -200,7 +210,7 @@ def ln_relu_bwd(
         mean.data_ptr(),
         rstd.data_ptr(),
         gamma.data_ptr(),
-        _member_stride(gamma, "gamma"),
+        _member_stride(gamma, "gamma", n, d),
         dh.data_ptr(),
         *ptrs,
     )

@@ -98,6 +98,13 @@ def test_layouts_the_kernels_cannot_read_are_refused(lib: object) -> None:
     gamma, beta = params(2, 8)
     with pytest.raises(ValueError, match="contiguous float32"):
         kernels.ln_relu_fwd(lib, torch.randn(2, 8, 5).transpose(1, 2), gamma, beta, LN_EPS)  # type: ignore[arg-type]
+    out, mean, rstd = kernels.ln_relu_fwd(lib, torch.randn(2, 5, 8), gamma, beta, LN_EPS)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="do not match"):  # a wrong gy would read past its end
+        kernels.ln_relu_bwd(lib, torch.randn(2, 4, 8), out, out, mean, rstd, gamma, None, True)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="rows=6 outside"):
+        kernels.ln_relu_bwd(lib, out, out, out, mean, rstd, gamma, 6, True)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"shape \(1, 1, 8\)"):  # fewer members than h
+        kernels.ln_relu_fwd(lib, torch.randn(2, 5, 8), gamma[:1], beta[:1], LN_EPS)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="stride 1"):
         kernels.ln_relu_fwd(lib, torch.randn(2, 5, 8), gamma, torch.randn(2, 1, 16)[..., ::2], LN_EPS)  # type: ignore[arg-type]
 
