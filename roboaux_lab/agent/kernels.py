@@ -60,7 +60,12 @@ def _cpu_signature() -> str:
 
 def _cache_dir() -> Path:
     env = os.environ.get("ROBOAUX_KERNEL_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "roboaux_lab" / "kernels"
+    if env:
+        return Path(env)
+    try:
+        return Path.home() / ".cache" / "roboaux_lab" / "kernels"
+    except RuntimeError:  # no home directory (a bare service account): a per-user temp folder
+        return Path(tempfile.gettempdir()) / f"roboaux_lab-kernels-{os.getuid()}"
 
 
 def _build(cc: str) -> Path:
