@@ -78,3 +78,22 @@ def test_an_unknown_kernel_path_is_one_line(tmp_path: Path, monkeypatch: pytest.
     assert res.exit_code == 2
     assert "ROBOAUX_KERNELS='cuda' is not a kernel path; valid: c, torch" in res.output
     assert "Traceback" not in res.output
+
+
+def test_without_a_compiler_training_says_so_once_and_runs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from roboaux_lab.agent import kernels
+
+    monkeypatch.setenv("CC", "false")  # the workers inherit it: they take the torch path too
+    monkeypatch.setenv("ROBOAUX_KERNEL_CACHE", str(tmp_path / "kernels"))
+    monkeypatch.delenv("ROBOAUX_KERNELS", raising=False)
+    kernels.reset()
+    try:
+        db = tmp_path / "r.sqlite"
+        res = runner.invoke(app, ["train", "--budget", "smoke", "--epochs", "1", "--db", f"sqlite:///{db}"])
+    finally:
+        kernels.reset()
+    assert res.exit_code == 0, res.output
+    assert res.output.count("C kernels unavailable (false failed") == 1
+    assert "1 succeeded" in res.output

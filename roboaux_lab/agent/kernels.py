@@ -46,6 +46,7 @@ def kernel_choice() -> str:
 
 _lib: ctypes.CDLL | None = None
 _tried = False
+_reason: str | None = None  # why the last build or load failed
 
 
 def _cpu_signature() -> str:
@@ -93,7 +94,7 @@ def _build(cc: str) -> Path:
 
 def library() -> ctypes.CDLL | None:
     """The loaded kernels, or None (switched off, or no working compiler: warned once)."""
-    global _lib, _tried
+    global _lib, _tried, _reason
     if _tried:
         return _lib
     choice = kernel_choice()
@@ -103,30 +104,36 @@ def library() -> ctypes.CDLL | None:
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     try:
         if cc is None:
-            raise OSError("no C compiler found (set CC)")
+            raise OSError("no C compiler found; set CC")
         lib = ctypes.CDLL(str(_build(cc)))
+    except subprocess.CalledProcessError as exc:
+        err = (exc.stderr or b"").decode(errors="replace").strip().splitlines()
+        _reason = f"{cc} failed" + (f": {err[-1][:200]}" if err else f" with exit status {exc.returncode}")
     except (OSError, subprocess.SubprocessError) as exc:
-        detail = getattr(exc, "stderr", b"") or b""
-        warnings.warn(
-            f"roboaux: C kernels unavailable ({exc} {detail.decode(errors='replace')[:200]}); "
-            "using the torch path",
-            RuntimeWarning,
-            stacklevel=2,
-        )
+        _reason = str(exc)[:200]
+    else:
+        p, i, f = ctypes.c_void_p, ctypes.c_long, ctypes.c_float
+        lib.ln_relu_fwd.argtypes = [i, i, i, p, p, i, p, i, f, p, p, p]
+        lib.ln_relu_fwd.restype = None
+        lib.ln_relu_bwd.argtypes = [i, i, i, i, p, p, p, p, p, p, i, p, p, p, p]
+        lib.ln_relu_bwd.restype = None
+        _lib = lib
+        return _lib
+    warnings.warn(f"roboaux: {unavailable()}", RuntimeWarning, stacklevel=2)
+    return None
+
+
+def unavailable() -> str | None:
+    """Why the C kernels could not be loaded (after :func:`library`), as one line; else None."""
+    if _reason is None:
         return None
-    p, i, f = ctypes.c_void_p, ctypes.c_long, ctypes.c_float
-    lib.ln_relu_fwd.argtypes = [i, i, i, p, p, i, p, i, f, p, p, p]
-    lib.ln_relu_fwd.restype = None
-    lib.ln_relu_bwd.argtypes = [i, i, i, i, p, p, p, p, p, p, i, p, p, p, p]
-    lib.ln_relu_bwd.restype = None
-    _lib = lib
-    return _lib
+    return f"C kernels unavailable ({_reason}); training uses torch ops, epochs about 25% longer"
 
 
 def reset() -> None:
     """Forget the loaded library (tests switch ``ROBOAUX_KERNELS`` and reload)."""
-    global _lib, _tried
-    _lib, _tried = None, False
+    global _lib, _tried, _reason
+    _lib, _tried, _reason = None, False, None
 
 
 def _check(t: Tensor, name: str) -> None:

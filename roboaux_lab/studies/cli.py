@@ -6,11 +6,13 @@ Every command takes a study name from ``studies/`` or a path to a study file, an
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from roboaux_lab.errors import clean_errors
 from roboaux_lab.studies.spec import StudySpec, load_study, study_files, with_overrides
@@ -179,10 +181,14 @@ def run(
 
 def run_in_foreground(spec: StudySpec, url: str, options: Any, console: Console, status_hint: str) -> None:
     """Run a study with live progress bars and a summary; exit 1 if jobs failed for good."""
-    from roboaux_lab.agent.kernels import kernel_choice
+    from roboaux_lab.agent import kernels
     from roboaux_lab.runner import run_study
 
-    kernel_choice()  # a bad ROBOAUX_KERNELS fails here, not in every job
+    with warnings.catch_warnings():  # said once here, as a line, not as a warning per worker
+        warnings.simplefilter("ignore")
+        kernels.library()  # a bad ROBOAUX_KERNELS fails here; built once, before the workers load it
+    if (why := kernels.unavailable()) is not None:
+        console.print(f"[yellow]note[/]: {escape(why)}")
     from roboaux_lab.runner.display import ProgressDisplay
     from roboaux_lab.studies import tables
 
