@@ -44,6 +44,7 @@ try:
 except RuntimeError:  # already set by an earlier parallel op; intra-op threads are what matter
     pass
 
+from roboaux_lab.agent import kernels  # noqa: E402
 from roboaux_lab.agent.envs import make_env  # noqa: E402
 from roboaux_lab.config import make_config  # noqa: E402
 from roboaux_lab.train.loop import PackTrainer  # noqa: E402
@@ -56,6 +57,8 @@ AUX_SETS: dict[str, tuple[str, ...]] = {
     "caus": ("caus",),
     "all4": ("tc", "prop", "caus", "repeat"),
 }
+# The same pack measured on the torch ops a machine without a C compiler falls back to.
+FALLBACK = (3, "all4", "all4/torch")
 AUX_LABELS = {"none": "without aux", "caus": "with caus", "all4": "with all four aux losses"}
 SB3 = "sb3-ddpg"
 TARGETS = (  # (pack size, aux set, minimum ratio vs SB3 DDPG)
@@ -123,7 +126,10 @@ class Config:
 
 
 class RoboauxBench:
-    def __init__(self, members: int, aux: tuple[str, ...], cycles: int, total_epochs: int) -> None:
+    def __init__(
+        self, members: int, aux: tuple[str, ...], cycles: int, total_epochs: int, ops: str = "c"
+    ) -> None:
+        self.ops = ops  # ROBOAUX_KERNELS while this pack trains: "c" (fused kernels) or "torch"
         overrides = {"env.id": ENV_ID, "aux.losses": list(aux), "loop.epochs": total_epochs,
                      "loop.eval_every": 0, "loop.cycles": cycles}
         cfgs = [make_config(budget="full", overrides={**overrides, "seed": s}) for s in range(members)]
@@ -141,10 +147,16 @@ class RoboauxBench:
 
     def measure(self, epochs: int) -> list[Sample]:
         torch.set_grad_enabled(True)
-        if not self.warm:
-            self._timed_epoch()  # epoch 1: warm-up cycles, calibration, first allocations
-            self.warm = True
-        return [self._timed_epoch() for _ in range(epochs)]
+        os.environ[kernels.ENV_SWITCH] = self.ops
+        kernels.reset()
+        try:
+            if not self.warm:
+                self._timed_epoch()  # epoch 1: warm-up cycles, calibration, first allocations
+                self.warm = True
+            return [self._timed_epoch() for _ in range(epochs)]
+        finally:
+            os.environ[kernels.ENV_SWITCH] = "c"
+            kernels.reset()
 
 
 class SB3Bench:
@@ -239,6 +251,9 @@ def run(rounds: int, epochs: int, cycles: int, raw_steps: int) -> dict[str, Any]
         for name, aux in AUX_SETS.items():
             configs[s, name] = Config(name, s, aux)
             benches[s, name] = RoboauxBench(s, aux, cycles, total_epochs)
+    fs, faux, fname = FALLBACK
+    configs[fs, fname] = Config(fname, fs, AUX_SETS[faux])
+    benches[fs, fname] = RoboauxBench(fs, AUX_SETS[faux], cycles, total_epochs, ops="torch")
     sb3 = Config(SB3, 1, None)
     sb3_bench = SB3Bench(epoch_steps)
     raw: list[float] = []
@@ -247,6 +262,8 @@ def run(rounds: int, epochs: int, cycles: int, raw_steps: int) -> dict[str, Any]
     for s in PACK_SIZES:
         plan.append(None)
         plan += [(s, name) for name in AUX_SETS]
+        if s == FALLBACK[0]:
+            plan.append((s, FALLBACK[2]))
     t_start = time.perf_counter()
     for r in range(rounds):
         order = plan if r % 2 == 0 else plan[::-1]
@@ -290,7 +307,10 @@ def summarise(res: dict[str, Any], meta: dict[str, Any], settings: dict[str, Any
             "ratio_aggregate": s * pm / base, "met_aggregate": s * pm / base >= need,
             "per_member_bound": bound, "per_member_reachable": bound >= need,
         })
-    return {"machine": meta, "settings": settings, "sb3_kwargs": {k: str(v) for k, v in SB3_KWARGS.items()},
+    fs, faux, fname = FALLBACK
+    fused, fallback = res["configs"][fs, faux].median(), res["configs"][fs, fname].median()
+    return {"machine": meta, "settings": settings, "fused_over_torch_ops": fused / fallback,
+            "sb3_kwargs": {k: str(v) for k, v in SB3_KWARGS.items()},
             "sb3_differences": list(SB3_DIFFERENCES), "raw_env_steps_per_s": raw,
             "raw_env_samples": res["raw"], "rows": rows, "targets": targets}
 
@@ -307,19 +327,23 @@ def report(out: dict[str, Any]) -> None:
           f"batch 64); {st['rounds']} interleaved round(s) x {st['epochs']} timed epoch(s) after 1 untimed; "
           f"median over timed epochs" + ("   [--quick: NOT for reporting]" if st["quick"] else ""))
     print()
-    head = (f"{'config':<16}{'S':>3}{'steps/s/member':>16}{'aggregate':>11}{'x SB3/member':>14}"
+    head = (f"{'config':<19}{'S':>3}{'steps/s/member':>16}{'aggregate':>11}{'x SB3/member':>14}"
             f"{'x SB3 aggr.':>13}   spread (min-max per member)")
     print(head)
     print("-" * len(head))
     for r in out["rows"]:
         lo, hi = r["spread"]
-        print(f"{r['config']:<16}{r['members']:>3}{r['per_member']:>16,.0f}{r['aggregate']:>11,.0f}"
+        print(f"{r['config']:<19}{r['members']:>3}{r['per_member']:>16,.0f}{r['aggregate']:>11,.0f}"
               f"{r['ratio_per_member']:>14.2f}{r['ratio_aggregate']:>13.2f}   {lo:,.0f}-{hi:,.0f}")
     raw = out["raw_env_steps_per_s"]
     base = out["rows"][0]["per_member"]
     print(f"\nraw {ENV_ID} env.step (pre-drawn random actions, no policy, no training): {raw:,.0f} steps/s")
     print("per-member upper bound = raw / S (ignoring all training): "
           + ", ".join(f"S={s}: {raw / s:,.0f}/s = {raw / s / base:.2f}x SB3" for s in PACK_SIZES))
+    fs, faux, fname = FALLBACK
+    print(f"fused C kernels vs the torch ops of a machine without a compiler (S={fs}, {faux}): "
+          f"{out['fused_over_torch_ops']:.2f}x ('roboaux {fname}' above; kernels "
+          f"{'loaded' if kernels.library() is not None else 'NOT loaded: both rows used torch ops'})")
     print("\ntargets (ratio per member | aggregate = S x per member):")
     for t in out["targets"]:
         ok = {True: "MET", False: "not met"}
