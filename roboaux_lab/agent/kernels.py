@@ -7,7 +7,7 @@ compiler (``$CC``, else ``cc``) into ``$ROBOAUX_KERNEL_CACHE`` (default
 ``~/.cache/roboaux_lab/kernels``), once per source, compiler and CPU, and loaded from there.
 
 Without a compiler, or with ``ROBOAUX_KERNELS=torch``, :func:`library` returns None and the
-callers keep their torch path (the same gradients to float rounding, about 1.3x slower).
+callers keep their torch path (the same gradients to float rounding; epochs about 1.2x longer).
 """
 
 from __future__ import annotations
@@ -127,7 +127,7 @@ def unavailable() -> str | None:
     """Why the C kernels could not be loaded (after :func:`library`), as one line; else None."""
     if _reason is None:
         return None
-    return f"C kernels unavailable ({_reason}); training uses torch ops, epochs about 25% longer"
+    return f"C kernels unavailable ({_reason}); training uses torch ops, epochs about 20% longer"
 
 
 def reset() -> None:

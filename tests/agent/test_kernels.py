@@ -129,7 +129,7 @@ def test_no_compiler_warns_once_and_falls_back(monkeypatch: pytest.MonkeyPatch, 
         assert kernels.library() is None  # remembered: no second build, no second warning
         assert kernels.unavailable() == (
             "C kernels unavailable (false failed with exit status 1); "
-            "training uses torch ops, epochs about 25% longer"
+            "training uses torch ops, epochs about 20% longer"
         )
         assert list(tmp_path.iterdir()) == []  # no half-written library left behind
     finally:
