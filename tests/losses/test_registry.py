@@ -73,3 +73,13 @@ def test_duplicate_registration_is_refused() -> None:
         reg.register("alpha")(4)
     assert reg.get("a") == 1 and reg.get("alpha") == 1
     assert reg.names() == ["a"]
+
+
+def test_the_reports_alias_tables_match_the_registries() -> None:
+    # reports never import torch, so they keep their own copy of the aliases: it must not drift
+    from roboaux_lab.reports import roles
+
+    assert roles.LOSS_ALIASES == LOSS_ALIASES
+    assert roles.NORM_ALIASES == NORM_ALIASES
+    assert set(roles.PRIORS) == set(AUX_LOSSES.names()) - {"predict"}
+    assert set(roles.NORM_ORDER) == set(NORMALISERS.names())
