@@ -91,7 +91,8 @@ def test_a_pack_gives_each_member_its_own_attempt_curve_checkpoints_and_log(tmp_
         arts = store.artifacts(att.id)
         assert [a.epoch for a in arts if a.kind == "checkpoint"] == [1, 2, 3]
         log = (runs / job.hash[:16] / "log.txt").read_text()
-        assert "starts from scratch; pack of 2" in log and "epoch 3/3" in log and "succeeded" in log
+        assert "starts from scratch; pack of 2; manual backprop, " in log
+        assert "epoch 3/3" in log and "succeeded" in log
 
 
 def test_a_diverged_member_ends_diverged_while_the_rest_of_its_pack_goes_on(
