@@ -11,7 +11,7 @@ Layout (compute apart from drawing, as rliable keeps ``metrics``/``library`` apa
 - :mod:`~roboaux_lab.reports.palette`: one colour per arm, the same in every figure;
 - :mod:`~roboaux_lab.reports.figures`, :mod:`~roboaux_lab.reports.architecture`,
   :mod:`~roboaux_lab.reports.render`: drawing (frames in, Axes/Figures out);
-- :mod:`~roboaux_lab.reports.tables`: Table 1 and the statistics table;
+- :mod:`~roboaux_lab.reports.tables`: Table 1; :mod:`~roboaux_lab.reports.scores`: the statistics table;
 - :mod:`~roboaux_lab.reports.make`, :mod:`~roboaux_lab.reports.index`, :mod:`~roboaux_lab.reports.cli`:
   files and the ``roboaux report`` commands.
 

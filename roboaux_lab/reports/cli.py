@@ -253,11 +253,11 @@ def stats(
     out: OutOpt = Path("reports"),
 ) -> None:
     """Does an aux loss help? Mean, IQM, 95% bootstrap CIs, P(improvement over no aux) (individual-losses)."""
-    from roboaux_lab.reports import make, tables
+    from roboaux_lab.reports import make, scores, tables
 
     res, table = make.score_stats(study=study, db=db, key=key, last=last, reps=reps, seed=seed, out=out)
-    out_console.print(tables.markdown(tables.score_display(table)), markup=False)
-    notes = tables.score_notes(table, study=res.study or "", key=key, last=last, reps=reps, seed=seed)
+    out_console.print(tables.markdown(scores.score_display(table)), markup=False)
+    notes = scores.score_notes(table, study=res.study or "", key=key, last=last, reps=reps, seed=seed)
     out_console.print(notes[1], markup=False)
     _show(res)
 

@@ -274,19 +274,19 @@ def score_stats(
     """The "does it help?" table: ``out/stats.md`` and ``out/stats.csv``; also returns the DataFrame."""
     import math
 
-    from roboaux_lab.reports import tables
+    from roboaux_lab.reports import scores as sc
 
     if last < 1 or reps < 100:
         raise ReportError(f"need --last >= 1 and --reps >= 100, got {last} and {reps}")
     study = study or roles.DEFAULT_STUDIES["stats"]
     data = loading.load_study(study, db)
-    scores = tables.final_frame(data, key, last)
+    scores = sc.final_frame(data, key, last)
     if scores.empty:
         raise loading.NothingToDraw(
             f"stats: no finished runs in study {study!r} at {data.where}; run {loading.study_hint(study)}"
         )
-    table = tables.score_table(scores, reps=reps, seed=seed)
-    text = tables.score_markdown(table, study=study, key=key, last=last, reps=reps, seed=seed)
+    table = sc.score_table(scores, reps=reps, seed=seed)
+    text = sc.score_markdown(table, study=study, key=key, last=last, reps=reps, seed=seed)
     bad = scores[[not math.isfinite(v) for v in scores["score"]]]
     missing = [
         f"{name} {r.env} / {r.label}: seed {r.seed} has a non-finite final score, left out"

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from report_helpers import EPOCHS, SEEDS, value
 
-from roboaux_lab.reports import loading, tables
+from roboaux_lab.reports import loading, scores, tables
 
 
 def test_table1_reads_the_configs_of_the_plotted_runs(store_url: str) -> None:
@@ -39,7 +39,7 @@ def scores_frame() -> pd.DataFrame:
 
 
 def test_score_table_by_hand() -> None:
-    t = tables.score_table(scores_frame(), reps=400, seed=3)
+    t = scores.score_table(scores_frame(), reps=400, seed=3)
     e_tc = t[(t["env"] == "E") & (t["arm"] == "tc")].iloc[0]
     assert e_tc["n"] == 3 and e_tc["mean"] == pytest.approx(3.5 / 3) and e_tc["iqm"] == pytest.approx(3.5 / 3)
     # tc [0, 1.5, 2] vs no aux [1, 2, 3]: 1.5 > 1, 2 > 1, 2 = 2 -> 2.5 / 9
@@ -50,18 +50,18 @@ def test_score_table_by_hand() -> None:
     assert math.isnan(t[(t["env"] == "E") & (t["arm"] == "no aux")].iloc[0]["p_improve"])
     agg = t[t["env"] == "all envs (2)"].iloc[0]
     assert agg["arm"] == "tc" and agg["p_improve"] == pytest.approx((2.5 / 9 + 0.5) / 2)
-    again = tables.score_table(scores_frame(), reps=400, seed=3)
+    again = scores.score_table(scores_frame(), reps=400, seed=3)
     pd.testing.assert_frame_equal(t, again)  # same seed, same numbers
 
 
 def test_stats_from_the_store(store_url: str) -> None:
     data = loading.load_study("individual-losses", store_url)
-    scores = tables.final_frame(data, last=2)
-    ant_tc = scores[(scores["env"] == "Ant-v5") & (scores["label"] == "tc")].sort_values("seed")
+    final = scores.final_frame(data, last=2)
+    ant_tc = final[(final["env"] == "Ant-v5") & (final["label"] == "tc")].sort_values("seed")
     np.testing.assert_allclose(ant_tc["score"], [np.mean([value("tc", s, e) for e in (3, 4)]) for s in SEEDS])
-    t = tables.score_table(scores, reps=200)
+    t = scores.score_table(final, reps=200)
     assert t[(t["env"] == "Ant-v5") & (t["arm"] == "tc")]["p_improve"].item() == 1.0  # tc is 100 above
-    md = tables.score_markdown(
+    md = scores.score_markdown(
         t, study="individual-losses", key="rollout/return_history", last=2, reps=200, seed=0
     )
     assert "With fewer than 4 runs the IQM trims nothing" in md and "(10 for n = 3)" in md
