@@ -5,6 +5,11 @@ states, counters, episode history: everything but the replay) and ``replay/*.bin
 files of the transitions in the order they were stored. Each epoch appends only its new rows
 before ``ckpt.pt`` is replaced; the checkpoint records how many rows are valid, so rows appended
 by an epoch that crashed before its checkpoint are cut off on resume.
+
+When more rows arrived than the ring holds (an epoch longer than the replay), the files are
+written anew as the next *generation* (``obs.g1.bin``, ...) beside the old ones, and the old
+generation is deleted only once the new ``ckpt.pt`` is in place: a crash in between resumes from
+the previous checkpoint and the files it names.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ def save_member(workdir: Path, state: dict[str, Any], replay: PackReplay, s: int
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
+    _drop_other_generations(workdir / "replay", state["replay_saved"])
     return path
 
 
@@ -70,29 +76,43 @@ def _rows(arr: np.ndarray, s: int, lo: int, hi: int, capacity: int) -> list[np.n
     return [arr[s, a:b]] if a < b else [arr[s, a:], arr[s, :b]]
 
 
+_GROUPS = (("", _TRANSITION_FIELDS, "count"), ("final_", ("final_obs",), "final_count"))
+
+
+def _file(folder: Path, name: str, gen: int) -> Path:
+    """A field's file in generation ``gen`` (0: the plain name, as before generations existed)."""
+    return folder / (f"{name}.bin" if gen == 0 else f"{name}.g{gen}.bin")
+
+
 def _append_replay(folder: Path, replay: PackReplay, s: int, saved: dict[str, int]) -> dict[str, int]:
     """Append the rows stored since ``saved``; returns the new ``replay_saved`` record.
 
     A file holds the newest ``rows`` logical rows, ending at ``count``. Normally that is every row
     since the start; only if more rows arrived than the ring holds (an epoch longer than the
-    replay) is the file rewritten with the ring's contents.
+    replay) are the ring's contents written as a new generation of files.
     """
     folder.mkdir(parents=True, exist_ok=True)
     out = {}
-    for kind, names, count_attr in (
-        ("", _TRANSITION_FIELDS, "count"),
-        ("final_", ("final_obs",), "final_count"),
-    ):
+    for kind, names, count_attr in _GROUPS:
         lo, hi = saved[count_attr], int(getattr(replay, count_attr)[s])
-        rows = saved.get(f"{kind}rows", lo)
+        rows, gen = saved.get(f"{kind}rows", lo), saved.get(f"{kind}gen", 0)
         if hi - lo > replay.capacity:
-            for name in names:
-                (folder / f"{name}.bin").unlink(missing_ok=True)
+            gen += 1
+            for name in names:  # a stale file of this generation (an earlier crash) starts over
+                _file(folder, name, gen).unlink(missing_ok=True)
             lo, rows = hi - replay.capacity, 0
         for name in names:
-            _append(folder / f"{name}.bin", _rows(getattr(replay, name), s, lo, hi, replay.capacity))
-        out[count_attr], out[f"{kind}rows"] = hi, rows + hi - lo
+            _append(_file(folder, name, gen), _rows(getattr(replay, name), s, lo, hi, replay.capacity))
+        out[count_attr], out[f"{kind}rows"], out[f"{kind}gen"] = hi, rows + hi - lo, gen
     return out
+
+
+def _drop_other_generations(folder: Path, saved: dict[str, int]) -> None:
+    """Delete replay files that the committed checkpoint does not name (older generations)."""
+    keep = {_file(folder, n, saved.get(f"{kind}gen", 0)).name for kind, names, _ in _GROUPS for n in names}
+    for f in folder.glob("*.bin"):
+        if f.name not in keep:
+            f.unlink(missing_ok=True)
 
 
 def _append(path: Path, chunks: list[np.ndarray]) -> None:
@@ -106,23 +126,12 @@ def _append(path: Path, chunks: list[np.ndarray]) -> None:
 def load_replay(workdir: Path, replay: PackReplay, s: int, saved: dict[str, int]) -> None:
     """Refill member s's ring from its files, trusting only the rows the checkpoint counted."""
     folder = workdir / "replay"
-    for name in _TRANSITION_FIELDS:
-        _load_rows(
-            folder / f"{name}.bin",
-            getattr(replay, name),
-            s,
-            saved["count"],
-            saved.get("rows", saved["count"]),
-            replay.capacity,
-        )
-    _load_rows(
-        folder / "final_obs.bin",
-        replay.final_obs,
-        s,
-        saved["final_count"],
-        saved.get("final_rows", saved["final_count"]),
-        replay.capacity,
-    )
+    for kind, names, count_attr in _GROUPS:
+        count, gen = saved[count_attr], saved.get(f"{kind}gen", 0)
+        for name in names:
+            path = _file(folder, name, gen)
+            rows = saved.get(f"{kind}rows", count)
+            _load_rows(path, getattr(replay, name), s, count, rows, replay.capacity)
     replay.count[s], replay.final_count[s] = saved["count"], saved["final_count"]
 
 

@@ -10,6 +10,7 @@ import torch
 from lab_fixtures import tiny
 
 from roboaux_lab.config import RunConfig
+from roboaux_lab.train import checkpoint as ckpt
 from roboaux_lab.train.loop import PackError, PackTrainer, train_pack
 from roboaux_lab.train.sink import MemorySink
 
@@ -197,3 +198,26 @@ def test_every_normaliser_trains_with_and_without_aux(norm: str, losses: list[st
         "succeeded"
     ]
     assert math.isfinite(sink.epochs[-1][2]["train/loss_critic"])
+
+
+def test_a_crash_while_the_replay_is_rewritten_leaves_the_last_checkpoint_whole(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # 400 rows per epoch, a ring of 300: every checkpoint rewrites the replay files whole
+    cfg = tiny(loop__epochs=3, ddpg__replay_size=300)
+    first = PackTrainer([cfg], MemorySink(), [tmp_path])
+    first.run(should_stop=lambda: first.epoch == 1)
+
+    def disk_full(*args: object, **kwargs: object) -> None:
+        raise OSError("disk full")
+
+    crashed = PackTrainer([cfg], MemorySink(), [tmp_path])  # resumes after epoch 1
+    with monkeypatch.context() as m:
+        m.setattr(ckpt.torch, "save", disk_full)  # epoch 2's replay is written, its ckpt.pt is not
+        with pytest.raises(OSError, match="disk full"):
+            crashed.run()
+    rest = MemorySink()
+    PackTrainer([cfg], rest, [tmp_path]).run()  # resumes after epoch 1 again, from intact files
+    full = MemorySink()
+    train_pack([cfg], full)
+    assert_same(curves(rest, 0), curves(full, 0)[1:])
