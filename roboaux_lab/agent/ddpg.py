@@ -23,7 +23,7 @@ import torch
 from torch import Tensor
 
 from roboaux_lab.agent.adam import StackedAdam
-from roboaux_lab.agent.manual import ManualStep, grad_stats
+from roboaux_lab.agent.manual import ManualStep, grad_stats, health
 from roboaux_lab.agent.networks import (
     actor,
     critic,
@@ -308,7 +308,7 @@ class PackAgent:
         if self.aux_opt is not None:
             stats.update(self._aux_step(b, record, diagnose, g_a, g_c))
         self._soft_update()
-        stats["health"] = (critic_raw + actor_raw).detach()  # non-finite iff a loss is
+        stats["health"] = health(critic_raw.detach(), actor_raw.detach())
         return stats
 
     def _soft_update(self) -> None:

@@ -115,7 +115,7 @@ class ManualStep:
             flat_a = self._normalised(ag.actor_sets, flat_a)
             flat_c = self._normalised(ag.critic_sets, flat_c)
             ag.main_opt.step(flat_a + flat_c)
-        stats: dict[str, Tensor] = {"health": critic_raw + actor_raw}
+        stats: dict[str, Tensor] = {"health": health(critic_raw, actor_raw)}
         if record:
             stats["train/loss_critic"] = critic_raw
             stats["train/loss_actor"] = actor_raw
@@ -196,6 +196,13 @@ class ManualStep:
                 stats.update({f"aux/{o}/{n}": stacked[li, i] for i, o in enumerate(owners)})
             stats.update(grad_stats("grads/aux", flats, ag.aux_sets))
         return stats
+
+
+def health(critic: Tensor, actor: Tensor) -> Tensor:
+    """0 per member while both losses are finite, NaN once either is not. Summed over a cycle
+    it flags divergence; x * 0 cannot overflow, where a sum of huge finite losses could."""
+    zero = const(0.0, critic)
+    return torch.addcmul(critic * zero, actor, zero)
 
 
 def _times(x: Tensor | float, c: float, like: Tensor) -> Tensor:

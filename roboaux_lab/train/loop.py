@@ -422,7 +422,7 @@ class _Acc:
 
     def add(self, stats: dict[str, Tensor]) -> None:
         for k, v in stats.items():
-            if k == "health":  # a sum of the losses: non-finite once any step's loss was
+            if k == "health":  # 0 while the losses are finite, NaN once any step's was not
                 self.ok = v if self.ok is None else self.ok + v
             elif k in self.sums:
                 self.sums[k] = self.sums[k] + v

@@ -221,3 +221,18 @@ def test_a_crash_while_the_replay_is_rewritten_leaves_the_last_checkpoint_whole(
     full = MemorySink()
     train_pack([cfg], full)
     assert_same(curves(rest, 0), curves(full, 0)[1:])
+
+
+def test_huge_finite_losses_are_not_divergence_but_a_non_finite_one_is() -> None:
+    from roboaux_lab.agent.manual import health
+    from roboaux_lab.train.loop import _Acc
+
+    big = torch.tensor([3e38, 1.0, 3e38])  # float32: 3e38 + 3e38 overflows to inf
+    bad = torch.tensor([1.0, float("inf"), float("nan")])
+    acc = _Acc(3)
+    for _ in range(50):  # a cycle's train steps
+        acc.add({"health": health(big, big)})
+    assert acc.finite().tolist() == [True, True, True]
+    acc.add({"health": health(big, bad)})
+    assert acc.finite().tolist() == [True, False, False]
+    assert not torch.isfinite(health(bad, big)[1:]).any()  # either loss counts
