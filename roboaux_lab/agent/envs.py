@@ -8,7 +8,6 @@ wrappers' step counters (TimeLimit).
 
 from __future__ import annotations
 
-import difflib
 import pickle
 import warnings
 from typing import Any
@@ -16,22 +15,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from roboaux_lab.env_ids import THESIS_ENVS, EnvError, env_spec
 from roboaux_lab.quiet import quiet_fds
 
-THESIS_ENVS = ("Ant-v5", "HalfCheetah-v5", "Humanoid-v5", "HumanoidStandup-v5")
-
-
-class EnvError(ValueError):
-    """An env id gymnasium does not know, or one the trainer cannot drive."""
+__all__ = ["THESIS_ENVS", "EnvError", "make_env"]
 
 
 def make_env(env_id: str, kwargs: dict[str, Any] | None = None, **extra: Any) -> gym.Env[Any, Any]:
-    try:
-        spec = gym.spec(env_id)
-    except Exception:
-        close = sorted(difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.6), reverse=True)
-        hint = ", ".join(close) if close else ", ".join(THESIS_ENVS)
-        raise EnvError(f"unknown gymnasium env {env_id!r}; did you mean: {hint}") from None
+    spec = env_spec(env_id)
     with warnings.catch_warnings(), quiet_fds():
         warnings.simplefilter("ignore")
         try:

@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from roboaux_lab.config import config_keys
+from roboaux_lab.env_ids import env_spec
 from roboaux_lab.studies.errors import StudyError
 
 RESERVED = {"env.id": "envs", "seed": "seeds", "budget": "budget", "fidelity.profile": "profile"}
@@ -68,17 +69,9 @@ def check_env(env_id: str) -> None:
     """Check an env id against gymnasium's registry without building the env.
 
     Raises:
-        roboaux_lab.agent.envs.EnvError: Unknown id; the message suggests close ids.
+        roboaux_lab.env_ids.EnvError: Unknown id; the message suggests close ids.
     """
-    import gymnasium as gym
-
-    try:
-        gym.spec(env_id)
-    except Exception:
-        from roboaux_lab.agent.envs import make_env
-
-        make_env(env_id)  # an unknown id fails in gym.spec, before any env is built, with suggestions
-        raise
+    env_spec(env_id)
 
 
 def parse_seeds(value: Any, where: str) -> tuple[int, ...]:
