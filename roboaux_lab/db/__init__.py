@@ -10,7 +10,13 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from roboaux_lab.db.engine import DEFAULT_URL, ENV_VAR, init_db, resolve_url
-from roboaux_lab.db.errors import AttemptStateError, SchemaError, StoreError, StoreNotFoundError
+from roboaux_lab.db.errors import (
+    AttemptStateError,
+    NotADatabaseError,
+    SchemaError,
+    StoreError,
+    StoreNotFoundError,
+)
 from roboaux_lab.db.models import SCHEMA_VERSION, STATES
 from roboaux_lab.db.provenance import Provenance, collect_provenance
 from roboaux_lab.db.records import (
@@ -51,6 +57,7 @@ __all__ = [
     "AttemptStateError",
     "ClaimedJob",
     "JobRecord",
+    "NotADatabaseError",
     "Provenance",
     "RunStore",
     "RunningAttempt",

@@ -20,7 +20,7 @@ from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.dialects.postgresql import Insert as PGInsert
 from sqlalchemy.dialects.sqlite import Insert as SQLiteInsert
 
-from roboaux_lab.db.errors import SchemaError, StoreError, StoreNotFoundError
+from roboaux_lab.db.errors import NotADatabaseError, SchemaError, StoreError, StoreNotFoundError
 from roboaux_lab.db.models import SCHEMA_VERSION
 
 DEFAULT_URL = "sqlite:///db/roboaux.sqlite"
@@ -98,6 +98,7 @@ def make_engine(url: str, *, readonly: bool = False, create: bool = False) -> En
         return engine
     if not create and not path.is_file():
         raise StoreNotFoundError(f"no database at {path} (a study run creates it)")
+    _check_sqlite_file(path)
     mode = "ro" if readonly else ("rwc" if create else "rw")
     uri = URL.create(
         "sqlite+pysqlite", database=f"file:{quote(path.as_posix())}", query={"mode": mode, "uri": "true"}
@@ -105,6 +106,27 @@ def make_engine(url: str, *, readonly: bool = False, create: bool = False) -> En
     engine = create_engine(uri, connect_args={"timeout": BUSY_TIMEOUT_S})
     _install_sqlite_hooks(engine, readonly=readonly)
     return engine
+
+
+SQLITE_HEADER = b"SQLite format 3\x00"
+
+
+def _check_sqlite_file(path: Path) -> None:
+    """Refuse a file that exists but is not a SQLite database, before SQLite opens it.
+
+    An empty file is a valid empty database; anything else must start with SQLite's header.
+    Reading 16 bytes changes nothing, so the file is left as it was.
+    """
+    if path.is_dir():
+        raise NotADatabaseError(f"{path} is a folder, not a SQLite database; give a file path")
+    if not path.exists() or path.stat().st_size == 0:
+        return
+    with path.open("rb") as f:
+        head = f.read(len(SQLITE_HEADER))
+    if head != SQLITE_HEADER:
+        raise NotADatabaseError(
+            f"{path} is not a SQLite database (left untouched); give a .sqlite file or a new path"
+        )
 
 
 def _enable_wal(cur: Any) -> None:

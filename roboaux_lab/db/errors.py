@@ -17,3 +17,7 @@ class SchemaError(StoreError):
 
 class AttemptStateError(StoreError):
     """A write to an attempt that is no longer running (finished, or reaped as lost)."""
+
+
+class NotADatabaseError(StoreError):
+    """The store's path holds something that is not a SQLite database (left untouched)."""

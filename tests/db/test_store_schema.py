@@ -23,6 +23,7 @@ from roboaux_lab.db import (
     runs,
 )
 from roboaux_lab.db.engine import alembic_config, make_engine
+from roboaux_lab.db.errors import NotADatabaseError
 from roboaux_lab.db.models import Base
 
 
@@ -101,6 +102,20 @@ def test_foreign_database_is_not_touched(tmp_path: Path) -> None:
         init_db(str(path))
     with pytest.raises(SchemaError, match="no roboaux schema"):
         curves(db=str(path))
+
+
+def test_a_file_that_is_not_sqlite_is_refused_and_left_untouched(tmp_path: Path) -> None:
+    path = tmp_path / "notes.toml"
+    path.write_text('name = "not a database"\n')
+    before = path.read_bytes()
+    opens = (lambda: init_db(str(path)), lambda: curves(db=str(path)), lambda: runs(db=str(path)))
+    for read_or_write in opens:
+        with pytest.raises(NotADatabaseError, match=r"notes\.toml is not a SQLite database"):
+            read_or_write()
+    with pytest.raises(NotADatabaseError):
+        RunStore(str(path)).add_job(make_cfg(), "s")
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.toml"]  # no -wal, no -journal
 
 
 def test_missing_database_is_a_clear_error_and_never_created(tmp_path: Path) -> None:
