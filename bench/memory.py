@@ -48,7 +48,9 @@ torch.set_num_threads(1)
 from roboaux_lab.agent.envs import make_env  # noqa: E402
 from roboaux_lab.config import make_config  # noqa: E402
 from roboaux_lab.train import checkpoint as ckpt  # noqa: E402
-from roboaux_lab.train.loop import PackTrainer, _Acc  # noqa: E402
+from roboaux_lab.train.loop import PackTrainer  # noqa: E402
+from roboaux_lab.train.metrics import CycleStats  # noqa: E402
+from roboaux_lab.train.resume import member_state  # noqa: E402
 from roboaux_lab.train.sink import MemorySink  # noqa: E402
 
 ENV_ID = "Humanoid-v5"
@@ -286,7 +288,7 @@ def run(n: int, train_cycles: int, pool_steps: int, tmp_root: Path | None) -> di
     torch.set_grad_enabled(True)
     for c in range(train_cycles):
         last = c == train_cycles - 1
-        trainer._train_cycle(_Acc(1), grads=last, diagnose=last and lp.diag_every_epoch)
+        trainer._train_cycle(CycleStats(1), grads=last, diagnose=last and lp.diag_every_epoch)
     mark(f"1 rollout cycle + {train_cycles} train cycles ({train_cycles * lp.train_steps} updates)")
     peak_training = phases[-1].peak
 
@@ -297,14 +299,14 @@ def run(n: int, train_cycles: int, pool_steps: int, tmp_root: Path | None) -> di
     tmp = Path(tempfile.mkdtemp(prefix="roboaux-mem-", dir=tmp_root))
     try:
         # 1. incremental, as designed: only the last epoch's rows are new
-        state = trainer._member_state(0)
+        state = member_state(trainer, 0)
         state["replay_saved"] = {"count": count - epoch_steps,
                                  "final_count": final_count - int((rp.fidx[0, last_rows] >= 0).sum())}
         ckpt.save_member(tmp / "incremental", state, rp, 0)
         mark(f"checkpoint, incremental (last epoch's {epoch_steps:,} rows)")
         peak_incremental = phases[-1].peak
         # 2. a full checkpoint: every row appended at once
-        state = trainer._member_state(0)
+        state = member_state(trainer, 0)
         state["replay_saved"] = {"count": 0, "final_count": 0}
         ckpt.save_member(tmp / "full", state, rp, 0)
         mark(f"checkpoint, full (all {count:,} rows at once)")

@@ -7,54 +7,37 @@ member the curve it gets alone. A member whose losses turn non-finite is frozen 
 diverged; the rest go on. At the end of each epoch every active member's metrics go to the sink
 and then its checkpoint is written, so a resumed member replays at most one epoch (and
 overwrites its metrics with identical values).
+
+Beside the loop: ``batch.py`` draws the update batches, ``metrics.py`` turns an epoch into the
+sink's numbers, ``resume.py`` says what a checkpoint holds (``checkpoint.py`` writes the files).
 """
 
 from __future__ import annotations
 
-import math
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
-from torch import Tensor
 
 from roboaux_lab.agent.acting import NumpyActor
-from roboaux_lab.agent.ddpg import PackAgent, TrainBatch
-from roboaux_lab.agent.envs import action_scaler, env_dims, get_env_state, make_env, set_env_state
+from roboaux_lab.agent.ddpg import PackAgent
+from roboaux_lab.agent.envs import action_scaler, env_dims, make_env
 from roboaux_lab.agent.networks import actor
 from roboaux_lab.agent.noise import PackParamNoise
-from roboaux_lab.agent.obs_norm import PackObsNorm, normalise
-from roboaux_lab.agent.replay import PackReplay, done_flags
+from roboaux_lab.agent.obs_norm import PackObsNorm
+from roboaux_lab.agent.replay import PackReplay
 from roboaux_lab.config import RunConfig
 from roboaux_lab.train import checkpoint as ckpt
+from roboaux_lab.train.batch import CycleBatches
+from roboaux_lab.train.errors import PackError
+from roboaux_lab.train.metrics import CycleStats, MemberRuntime, epoch_metrics
+from roboaux_lab.train.resume import restore, save_checkpoints
 from roboaux_lab.train.sink import MetricSink
 
 EVAL_SEED_OFFSET = 1_000_003  # eval episodes never share the training env's reset seeds
-
-
-class PackError(ValueError):
-    """Members that cannot share a pack (they must differ only in seed)."""
-
-
-@dataclass
-class MemberRuntime:
-    """The per-member bookkeeping that is not a tensor of the agent."""
-
-    obs: np.ndarray
-    episode: int = 0
-    ep_return: float = 0.0
-    ep_len: int = 0
-    history: deque[float] = field(default_factory=lambda: deque(maxlen=100))
-    all_returns_sum: float = 0.0
-    episodes: int = 0
-    total_steps: int = 0
-    duration: float = 0.0
-    active: bool = True
 
 
 @dataclass
@@ -97,7 +80,7 @@ class PackTrainer:
         self.replay_saved = [{"count": 0, "final_count": 0, "rows": 0, "final_rows": 0} for _ in cfgs]
         self.members = [MemberRuntime(obs=np.zeros(self.obs_dim, np.float32)) for _ in cfgs]
         if workdirs is not None and all(ckpt.has_checkpoint(w) for w in workdirs):
-            self._resume(workdirs)
+            restore(self, workdirs)
         else:
             for s, (env, c) in enumerate(zip(self.envs, cfgs, strict=True)):
                 obs, _ = env.reset(seed=c.seed)
@@ -127,7 +110,7 @@ class PackTrainer:
     def _epoch(self) -> None:
         lp, epoch = self.cfg.loop, self.epoch + 1
         t0 = time.perf_counter()
-        acc = _Acc(len(self.members))
+        acc = CycleStats(len(self.members))
         diverged: dict[int, str] = {}
         ep_returns: list[list[float]] = [[] for _ in self.members]
         ep_lengths: list[list[int]] = [[] for _ in self.members]
@@ -139,9 +122,7 @@ class PackTrainer:
             if self.cycles_done <= lp.warmup_cycles:
                 continue
             last = c == lp.cycles - 1
-            acc = _Acc(
-                len(self.members)
-            )  # train/*, aux/*, grads/*: means over the epoch's last cycle, as coded
+            acc = CycleStats(len(self.members))  # train/*, aux/*, grads/*: the last cycle's means, as coded
             updates += self._train_cycle(acc, grads=last, diagnose=last and lp.diag_every_epoch)
             self._check_divergence(acc, epoch, diverged)
         duration = time.perf_counter() - t0
@@ -150,7 +131,18 @@ class PackTrainer:
             if not m.active and s not in diverged:
                 continue
             m.duration += duration
-            metrics = self._metrics(s, acc, ep_returns[s], ep_lengths[s], actions[s], duration, updates)
+            metrics = epoch_metrics(
+                m,
+                acc,
+                s,
+                returns=ep_returns[s],
+                lengths=ep_lengths[s],
+                actions=actions[s],
+                act_dim=self.act_dim,
+                noise_std=self.noise.sigma[s],
+                duration=duration,
+                updates=updates,
+            )
             if s in evals:
                 rets, lens = evals[s]
                 metrics["eval/return"] = float(np.mean(rets))
@@ -161,12 +153,7 @@ class PackTrainer:
                 self.sink.member_ended(s, "diverged", epoch, diverged[s])
         self.epoch = epoch
         if self.workdirs is not None:
-            for s, m in enumerate(self.members):
-                if m.active:
-                    state = self._member_state(s)
-                    path = ckpt.save_member(self.workdirs[s], state, self.replay, s)
-                    self.replay_saved[s] = state["replay_saved"]  # the next epoch appends after these
-                    self.sink.checkpointed(s, epoch, path)
+            save_checkpoints(self, self.workdirs, epoch)
 
     # --- acting -------------------------------------------------------------------------------
 
@@ -225,74 +212,34 @@ class PackTrainer:
 
     # --- training -----------------------------------------------------------------------------
 
-    def _batch(self, batch_size: int) -> TrainBatch:
-        cfg, rp = self.cfg, self.replay
-        sample = rp.sample(
-            self.rngs,
-            batch_size,
-            cfg.aux.pair_min,
-            cfg.aux.pair_max,
-            legacy_range=cfg.fidelity.legacy_pair_range,
-            cross_episodes=not cfg.fidelity.pairs_same_episode,
-        )
-        rows = np.arange(len(self.members))[:, None]
-        j, k = sample.j, sample.k
-        parts = [rp.obs[rows, j], rp.next_obs(j)]
-        if self.agent.pairs:
-            parts += [rp.obs[rows, k], rp.next_obs(k)]
-        x = normalise(
-            torch.from_numpy(np.concatenate(parts, 1)), self._mean, self._inv_std, cfg.ddpg.obs_clip
-        )
-        xs = x.split(batch_size, 1)
-        done = done_flags(rp.term[rows, j], rp.trunc[rows, j], cfg.fidelity.timeout_is_terminal)
-        return TrainBatch(
-            obs0=xs[0],
-            obs1=xs[1],
-            obsk=xs[2] if self.agent.pairs else None,
-            obsk1=xs[3] if self.agent.pairs else None,
-            act=torch.from_numpy(rp.act[rows, j]),
-            actk=torch.from_numpy(rp.act[rows, k]),
-            rew=torch.from_numpy(rp.rew[rows, j]),
-            rewk=torch.from_numpy(rp.rew[rows, k]),
-            done=torch.from_numpy(done.astype(np.float32)),
-            mask=torch.from_numpy(sample.mask) if self.agent.pairs else None,
-            obs_all=x,
-        )
-
-    def _train_cycle(self, acc: _Acc, grads: bool, diagnose: bool) -> int:
+    def _train_cycle(self, acc: CycleStats, grads: bool, diagnose: bool) -> int:
         cfg = self.cfg
-        self._mean, self._inv_std = self.obs_norm.normaliser()  # fixed while training
+        batches = CycleBatches(cfg, self.replay, self.rngs, self.agent.pairs, self.obs_norm.normaliser())
         active = np.array([m.active for m in self.members])
         if not self.calibrated and self.agent.norm.needs_calibration:
-            self.agent.calibrate(self._batch(cfg.norm.init_samples))
+            self.agent.calibrate(batches.train(cfg.norm.init_samples))
         self.calibrated = True
         n = cfg.loop.train_steps
         for i in range(n):
             if self.train_steps % cfg.ddpg.noise_adapt_interval == 0:
-                idx = self.replay.sample_plain(self.rngs, cfg.ddpg.batch_size)
-                obs = normalise(
-                    torch.from_numpy(self.replay.obs[np.arange(len(self.members))[:, None], idx]),
-                    self._mean,
-                    self._inv_std,
-                    cfg.ddpg.obs_clip,
-                )
+                obs = batches.observations(cfg.ddpg.batch_size)
                 with torch.no_grad():
                     acc.add_noise(self.noise.adapt(self.agent.actor, obs, self.gens, active))
             stats = self.agent.update(
-                self._batch(cfg.ddpg.batch_size), record=grads, diagnose=diagnose and i == n - 1
+                batches.train(cfg.ddpg.batch_size), record=grads, diagnose=diagnose and i == n - 1
             )
             acc.add(stats)
             self.train_steps += 1
         return n
 
-    def _check_divergence(self, acc: _Acc, epoch: int, diverged: dict[int, str]) -> None:
+    def _check_divergence(self, acc: CycleStats, epoch: int, diverged: dict[int, str]) -> None:
         finite = acc.finite()
         for s, m in enumerate(self.members):
             if m.active and not finite[s]:
                 m.active = False
                 diverged[s] = f"non-finite actor or critic loss in epoch {epoch}"
 
-    # --- evaluation and metrics ---------------------------------------------------------------
+    # --- evaluation ---------------------------------------------------------------------------
 
     def _evaluate(self, epoch: int) -> dict[int, tuple[list[float], list[int]]]:
         lp = self.cfg.loop
@@ -326,121 +273,6 @@ class PackTrainer:
             n += 1
             done = bool(term or trunc)
         return ret, n
-
-    def _metrics(
-        self,
-        s: int,
-        acc: _Acc,
-        rets: list[float],
-        lens: list[int],
-        actions: list[np.ndarray],
-        duration: float,
-        updates: int,
-    ) -> dict[str, float]:
-        m = self.members[s]
-        nan = math.nan
-        acts = np.stack(actions) if actions else np.zeros((1, self.act_dim))
-        out = {
-            "rollout/return_history": float(np.mean(m.history)) if m.history else nan,
-            "rollout/return": float(np.mean(rets)) if rets else nan,
-            "rollout/return_all": m.all_returns_sum / m.episodes if m.episodes else nan,
-            "rollout/episodes": float(m.episodes),
-            "rollout/episode_steps": float(np.mean(lens)) if lens else nan,
-            "rollout/actions_mean": float(acts.mean()),
-            "rollout/actions_std": float(acts.std()),
-            "noise/param_stddev": float(self.noise.sigma[s]),
-            "perf/env_steps_per_s": len(actions) / duration if duration > 0 else nan,
-            "perf/updates_per_s": updates / duration if duration > 0 else nan,
-            "total/steps": float(m.total_steps),
-            "total/episodes": float(m.episodes),
-            "total/duration": m.duration,
-        }
-        out.update(acc.means(s))
-        return out
-
-    # --- persistence --------------------------------------------------------------------------
-
-    def _member_state(self, s: int) -> dict[str, Any]:
-        m = self.members[s]
-        return {
-            "config": self.cfgs[s].canonical_json(),
-            "epoch": self.epoch,
-            "cycles_done": self.cycles_done,
-            "train_steps": self.train_steps,
-            "calibrated": self.calibrated,
-            "agent": self.agent.member_state(s),
-            "pert": {k: v[s].clone() for k, v in self.pert.items()},
-            "obs_norm": self.obs_norm.state_dict(s),
-            "sigma": float(self.noise.sigma[s]),
-            "torch_gen": self.gens[s].get_state(),
-            "np_rng": self.rngs[s].bit_generator.state,
-            "env": get_env_state(self.envs[s]),
-            "eval_env": get_env_state(self.eval_envs[s]) if self.eval_envs else None,
-            "runtime": {**vars(m), "history": list(m.history)},
-            "replay_saved": self.replay_saved[s],
-        }
-
-    def _resume(self, workdirs: list[Path]) -> None:
-        states = [ckpt.load_member(w) for w in workdirs]
-        epochs = {st["epoch"] for st in states}
-        if len(epochs) != 1:
-            raise PackError(f"pack members checkpointed at different epochs {sorted(epochs)}")
-        for s, (st, c) in enumerate(zip(states, self.cfgs, strict=True)):
-            if st["config"] != c.canonical_json():
-                raise ckpt.CheckpointError(f"checkpoint in {workdirs[s]} belongs to another config")
-        first = states[0]
-        self.epoch, self.cycles_done = first["epoch"], first["cycles_done"]
-        self.train_steps, self.calibrated = first["train_steps"], first["calibrated"]
-        self.agent.load_member_states([st["agent"] for st in states])
-        with torch.no_grad():
-            for k, v in self.pert.items():
-                v.copy_(torch.stack([st["pert"][k] for st in states]))
-        for s, st in enumerate(states):
-            self.obs_norm.load_state_dict(s, st["obs_norm"])
-            self.noise.sigma[s] = st["sigma"]
-            self.gens[s].set_state(st["torch_gen"])
-            self.rngs[s].bit_generator.state = st["np_rng"]
-            set_env_state(self.envs[s], st["env"])
-            if self.eval_envs:
-                set_env_state(self.eval_envs[s], st["eval_env"])
-            rt = dict(st["runtime"])
-            rt["history"] = deque(rt["history"], maxlen=100)
-            self.members[s] = MemberRuntime(**rt)
-            ckpt.load_replay(workdirs[s], self.replay, s, st["replay_saved"])
-            self.replay_saved[s] = st["replay_saved"]
-
-
-class _Acc:
-    """Sums of per-step (S,) statistics, kept as tensors until the epoch ends (no syncs)."""
-
-    def __init__(self, members: int) -> None:
-        self.members = members
-        self.sums: dict[str, Tensor] = {}
-        self.counts: dict[str, int] = {}
-        self.ok: Tensor | None = None
-        self.noise: list[np.ndarray] = []
-
-    def add(self, stats: dict[str, Tensor]) -> None:
-        for k, v in stats.items():
-            if k == "health":  # 0 while the losses are finite, NaN once any step's was not
-                self.ok = v if self.ok is None else self.ok + v
-            elif k in self.sums:
-                self.sums[k] = self.sums[k] + v
-                self.counts[k] += 1
-            else:
-                self.sums[k], self.counts[k] = v, 1
-
-    def add_noise(self, d: np.ndarray) -> None:
-        self.noise.append(d)
-
-    def finite(self) -> np.ndarray:
-        return np.ones(self.members, bool) if self.ok is None else torch.isfinite(self.ok).numpy()
-
-    def means(self, s: int) -> dict[str, float]:
-        out = {k: float(v[s]) / self.counts[k] for k, v in self.sums.items()}
-        if self.noise:
-            out["noise/distance"] = float(np.mean([d[s] for d in self.noise]))
-        return out
 
 
 def train_pack(

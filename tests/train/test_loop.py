@@ -11,7 +11,8 @@ from lab_fixtures import tiny
 
 from roboaux_lab.config import RunConfig
 from roboaux_lab.train import checkpoint as ckpt
-from roboaux_lab.train.loop import PackError, PackTrainer, train_pack
+from roboaux_lab.train.errors import PackError
+from roboaux_lab.train.loop import PackTrainer, train_pack
 from roboaux_lab.train.sink import MemorySink
 
 TIMING = ("perf/", "total/duration")
@@ -225,11 +226,11 @@ def test_a_crash_while_the_replay_is_rewritten_leaves_the_last_checkpoint_whole(
 
 def test_huge_finite_losses_are_not_divergence_but_a_non_finite_one_is() -> None:
     from roboaux_lab.agent.manual import health
-    from roboaux_lab.train.loop import _Acc
+    from roboaux_lab.train.metrics import CycleStats
 
     big = torch.tensor([3e38, 1.0, 3e38])  # float32: 3e38 + 3e38 overflows to inf
     bad = torch.tensor([1.0, float("inf"), float("nan")])
-    acc = _Acc(3)
+    acc = CycleStats(3)
     for _ in range(50):  # a cycle's train steps
         acc.add({"health": health(big, big)})
     assert acc.finite().tolist() == [True, True, True]

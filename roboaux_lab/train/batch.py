@@ -1,0 +1,69 @@
+"""A train cycle's batches: replay rows drawn with each member's RNG, observations normalised.
+
+The normaliser's (mean, 1/std) are taken once at the start of a cycle and stay fixed for its
+updates, as in baselines. Every draw consumes the members' numpy RNGs in a fixed order, so the
+curves depend on the call order here: keep it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from roboaux_lab.agent.ddpg import TrainBatch
+from roboaux_lab.agent.obs_norm import normalise
+from roboaux_lab.agent.replay import PackReplay, done_flags
+from roboaux_lab.config import RunConfig
+
+
+class CycleBatches:
+    def __init__(
+        self,
+        cfg: RunConfig,
+        replay: PackReplay,
+        rngs: list[np.random.Generator],
+        pairs: bool,
+        norm: tuple[Tensor, Tensor],
+    ) -> None:
+        self.cfg, self.replay, self.rngs, self.pairs = cfg, replay, rngs, pairs
+        self.mean, self.inv_std = norm
+        self.rows = np.arange(len(rngs))[:, None]  # one row per member
+
+    def train(self, batch_size: int) -> TrainBatch:
+        """An update's batch; with paired losses also the second transitions k and their mask."""
+        cfg, rp, rows = self.cfg, self.replay, self.rows
+        sample = rp.sample(
+            self.rngs,
+            batch_size,
+            cfg.aux.pair_min,
+            cfg.aux.pair_max,
+            legacy_range=cfg.fidelity.legacy_pair_range,
+            cross_episodes=not cfg.fidelity.pairs_same_episode,
+        )
+        j, k = sample.j, sample.k
+        parts = [rp.obs[rows, j], rp.next_obs(j)]
+        if self.pairs:
+            parts += [rp.obs[rows, k], rp.next_obs(k)]
+        x = normalise(torch.from_numpy(np.concatenate(parts, 1)), self.mean, self.inv_std, cfg.ddpg.obs_clip)
+        xs = x.split(batch_size, 1)
+        done = done_flags(rp.term[rows, j], rp.trunc[rows, j], cfg.fidelity.timeout_is_terminal)
+        return TrainBatch(
+            obs0=xs[0],
+            obs1=xs[1],
+            obsk=xs[2] if self.pairs else None,
+            obsk1=xs[3] if self.pairs else None,
+            act=torch.from_numpy(rp.act[rows, j]),
+            actk=torch.from_numpy(rp.act[rows, k]),
+            rew=torch.from_numpy(rp.rew[rows, j]),
+            rewk=torch.from_numpy(rp.rew[rows, k]),
+            done=torch.from_numpy(done.astype(np.float32)),
+            mask=torch.from_numpy(sample.mask) if self.pairs else None,
+            obs_all=x,
+        )
+
+    def observations(self, batch_size: int) -> Tensor:
+        """Normalised observations only, (S, B, D): what the parameter-noise adaptation compares."""
+        idx = self.replay.sample_plain(self.rngs, batch_size)
+        obs = torch.from_numpy(self.replay.obs[self.rows, idx])
+        return normalise(obs, self.mean, self.inv_std, self.cfg.ddpg.obs_clip)
