@@ -35,8 +35,8 @@ from roboaux_lab.db import AttemptStateError, ClaimedJob, RunStore
 from roboaux_lab.runner.prune import prune_replay
 from roboaux_lab.runner.worker import Ended, EpochDone, Started, Terminated, WorkerTask, ignore_stop_signals
 from roboaux_lab.train import checkpoint as ckpt
+from roboaux_lab.train.job_dir import job_dir
 from roboaux_lab.train.loop import PackTrainer
-from roboaux_lab.train.run import job_dir
 from roboaux_lab.train.sink import MemberState
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from roboaux_lab.runner.jobs import JobView
-from roboaux_lab.train.run import job_dir
+from roboaux_lab.train.job_dir import job_dir
 
 
 def prune_replay(workdir: Path) -> int:
