@@ -53,7 +53,12 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
         "roboaux_lab.runner",
     ),
 }
-STDLIB_ONLY = ("config.py", "registry.py")
+STDLIB_ONLY = (
+    *(f"config/{p.name}" for p in sorted((PKG / "config").glob("*.py"))),
+    "names.py",
+    "registry.py",
+)
+STDLIB_PLUS = ("roboaux_lab.config", "roboaux_lab.names")  # each other, and the names table
 
 
 def module_imports(path: Path) -> set[str]:
@@ -88,6 +93,7 @@ def test_config_and_registry_are_stdlib_only(name: str) -> None:
     imports = module_imports(PKG / name)
     assert all(
         m.split(".")[0] in {"__future__", "collections", "dataclasses", "hashlib", "json", "math", "typing"}
+        or m.startswith(STDLIB_PLUS)
         for m in imports
     ), imports
 

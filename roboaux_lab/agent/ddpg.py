@@ -126,7 +126,9 @@ class PackAgent:
         self.actor, self.critic = self.actor_net.params, self.critic_net.params
         self.actor_t, self.critic_t = self.actor_t_net.params, self.critic_t_net.params
         self.losses: dict[str, AuxLoss] = {n: AUX_LOSSES.get(n)() for n in cfg.aux.losses}
-        self.norm: Normaliser = NORMALISERS.get(cfg.norm.name)(cfg)
+        self.norm: Normaliser = NORMALISERS.get(cfg.norm.name)(
+            cfg.norm, legacy_initial_norm_shared=cfg.fidelity.legacy_initial_norm_shared
+        )
         self.owners = aux_owners(cfg)
         shape = HeadShape(net.width, act_dim, obs_dim, net.width, net.layer_norm)
         self.head_nets: dict[str, FlatParams] = {}  # "<owner>/<loss>" -> head parameters
@@ -243,8 +245,11 @@ class PackAgent:
 
     def _combined(self, raw: dict[str, Tensor]) -> dict[Owner, Tensor]:
         """Each owner's aux loss from the raw terms {"<owner>/<loss>": (S,)}."""
+        w, ratio = self.cfg.aux.weights, self.cfg.norm.aux_ratio
         return {
-            o: combine_aux({k: v for k, v in raw.items() if k.startswith(o + "/")}, self.norm, self.cfg)
+            o: combine_aux(
+                {k: v for k, v in raw.items() if k.startswith(o + "/")}, self.norm, weights=w, aux_ratio=ratio
+            )
             for o in self.owners
         }
 
@@ -365,7 +370,9 @@ class PackAgent:
         for key, value in raw.items():
             owner: Owner = "actor" if key.startswith("actor/") else "critic"
             params = [self.owner_params(owner)[k] for k in repr_keys(self.owner_params(owner))]
-            term = combine_aux({key: value}, self.norm, self.cfg)
+            term = combine_aux(
+                {key: value}, self.norm, weights=self.cfg.aux.weights, aux_ratio=self.cfg.norm.aux_ratio
+            )
             if self.norm.combine == "ratio":
                 term = term / len(self.losses)  # its share of the owner's mean over tasks
             g = torch.autograd.grad(term.sum(), params, retain_graph=True, allow_unused=True)

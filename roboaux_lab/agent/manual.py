@@ -61,7 +61,10 @@ class ManualStep:
         self.l2 = [(f, _coefficients(f, ag._l2)) for f in ag.critic_net.parts]
         self.identity_grads = type(ag.norm).grads is Stateless.grads  # no gradient transform
         self.loss_names = list(ag.losses)
-        self.term_weights = term_weights(self.loss_names, ag.norm, ag.cfg) if ag.losses else None
+        w, ratio = ag.cfg.aux.weights, ag.cfg.norm.aux_ratio
+        self.term_weights = (
+            term_weights(self.loss_names, ag.norm, weights=w, aux_ratio=ratio) if ag.losses else None
+        )
 
     # --- the actor and critic step ------------------------------------------------------------
 

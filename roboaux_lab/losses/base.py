@@ -12,6 +12,7 @@ from typing import ClassVar, NamedTuple, Protocol
 import torch
 from torch import Tensor
 
+from roboaux_lab.names import AUX_LOSS_NAMES
 from roboaux_lab.registry import Registry
 from roboaux_lab.stacked import Params
 
@@ -71,4 +72,4 @@ class NoHead:
         return None
 
 
-AUX_LOSSES: Registry[type[AuxLoss]] = Registry("aux loss")
+AUX_LOSSES: Registry[type[AuxLoss]] = Registry(AUX_LOSS_NAMES)

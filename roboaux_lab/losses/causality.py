@@ -10,7 +10,7 @@ from roboaux_lab.losses.base import AUX_LOSSES, AuxBatch, NoHead
 from roboaux_lab.losses.functional import Coefs, PairTerms, causality, causality_coefs
 
 
-@AUX_LOSSES.register("caus", aliases=("causality",))
+@AUX_LOSSES.register("caus")
 class Causality(NoHead):
     needs: ClassVar[frozenset[str]] = frozenset({"zk"})
 

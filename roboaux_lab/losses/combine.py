@@ -2,35 +2,40 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import torch
 from torch import Tensor
 
-from roboaux_lab.config import RunConfig
 from roboaux_lab.losses.normalisers.base import Normaliser
 
 
-def combine_aux(raw: dict[str, Tensor], norm: Normaliser, cfg: RunConfig) -> Tensor:
+def combine_aux(
+    raw: dict[str, Tensor], norm: Normaliser, *, weights: Mapping[str, float], aux_ratio: float
+) -> Tensor:
     """One owner's aux loss from its raw terms {"<owner>/<loss>": (S,)}.
 
     ratio: aux_ratio * sum_k w_k N(L_k) / n (eq. 15; the code's Σ/(2 n) over two owners);
-    sum:   sum_k w_k N(L_k).
+    sum:   sum_k w_k N(L_k). ``weights`` is ``aux.weights`` (default 1), ``aux_ratio`` ``norm.aux_ratio``.
     """
     terms = []
     for key, v in raw.items():
-        w = cfg.aux.weights.get(key.split("/", 1)[1], 1.0)
+        w = weights.get(key.split("/", 1)[1], 1.0)
         terms.append(norm.aux(v, key) if w == 1.0 else w * norm.aux(v, key))
     total = terms[0]
     for t in terms[1:]:
         total = total + t
     if norm.combine == "ratio":
-        total = total * (cfg.norm.aux_ratio / len(terms))
+        total = total * (aux_ratio / len(terms))
     return total
 
 
-def term_weights(names: list[str], norm: Normaliser, cfg: RunConfig) -> Tensor:
+def term_weights(
+    names: list[str], norm: Normaliser, *, weights: Mapping[str, float], aux_ratio: float
+) -> Tensor:
     """d combine_aux / d N(L_k) per loss, shaped (loss, 1, 1): w_k, times aux_ratio / n for ratio."""
-    scale = cfg.norm.aux_ratio / len(names) if norm.combine == "ratio" else 1.0
-    return torch.tensor([cfg.aux.weights.get(n, 1.0) * scale for n in names]).view(-1, 1, 1)
+    scale = aux_ratio / len(names) if norm.combine == "ratio" else 1.0
+    return torch.tensor([weights.get(n, 1.0) * scale for n in names]).view(-1, 1, 1)
 
 
 def stacked_slopes(

@@ -15,7 +15,7 @@ from roboaux_lab.losses.functional import prediction
 from roboaux_lab.stacked import Params, block, dense_block, glorot, linear
 
 
-@AUX_LOSSES.register("predict", aliases=("prediction",))
+@AUX_LOSSES.register("predict")
 class Predict:
     needs: ClassVar[frozenset[str]] = frozenset()
     trains_representation: ClassVar[bool] = False

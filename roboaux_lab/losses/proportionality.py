@@ -10,7 +10,7 @@ from roboaux_lab.losses.base import AUX_LOSSES, AuxBatch, NoHead
 from roboaux_lab.losses.functional import Coefs, PairTerms, proportionality, proportionality_coefs
 
 
-@AUX_LOSSES.register("prop", aliases=("proportionality",))
+@AUX_LOSSES.register("prop")
 class Proportionality(NoHead):
     needs: ClassVar[frozenset[str]] = frozenset({"z1", "zk", "zk1"})
 

@@ -14,7 +14,7 @@ from roboaux_lab.losses.base import AUX_LOSSES, AuxBatch, NoHead
 from roboaux_lab.losses.functional import Coefs, PairTerms, repeatability, repeatability_coefs
 
 
-@AUX_LOSSES.register("repeat", aliases=("repeatability",))
+@AUX_LOSSES.register("repeat")
 class Repeatability(NoHead):
     needs: ClassVar[frozenset[str]] = frozenset({"z1", "zk", "zk1"})
 

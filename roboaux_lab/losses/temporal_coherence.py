@@ -10,7 +10,7 @@ from roboaux_lab.losses.base import AUX_LOSSES, AuxBatch, NoHead
 from roboaux_lab.losses.functional import Coefs, PairTerms, temporal_coherence, temporal_coherence_coefs
 
 
-@AUX_LOSSES.register("tc", aliases=("temporal_coherence",))
+@AUX_LOSSES.register("tc")
 class TemporalCoherence(NoHead):
     needs: ClassVar[frozenset[str]] = frozenset({"z1"})
 

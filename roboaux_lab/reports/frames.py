@@ -13,12 +13,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from roboaux_lab.names import NORM_ORDER
 from roboaux_lab.reports.errors import ReportError
 from roboaux_lab.reports.loading import StudyData, load_curves, study_hint, with_labels
 from roboaux_lab.reports.roles import (
     DEFAULT_KEY,
     FIGURE7_SEEDS,
-    NORM_ORDER,
     SUCCEEDED,
     env_base,
     norm_name,

@@ -2,7 +2,8 @@
 
 Arms are mapped to figure roles from their *stored configs* (``aux.losses``, ``aux.apply_to``,
 ``norm.name``), never from their label strings, which only serve as a fallback when a config
-column is missing. Also the names every report shares: default key, studies, env order.
+column is missing. Also the names every report shares: default key, studies, env order. Loss and
+normaliser names, aliases and the four priors come from :mod:`roboaux_lab.names`.
 """
 
 from __future__ import annotations
@@ -13,19 +14,10 @@ from collections.abc import Iterable
 
 import pandas as pd
 
+from roboaux_lab.names import AUX_LOSS_NAMES, NORMALISER_NAMES, PRIORS
+
 DEFAULT_KEY = "rollout/return_history"
 THESIS_ENVS = ("Ant-v5", "HalfCheetah-v5", "Humanoid-v5", "HumanoidStandup-v5")
-PRIORS = ("caus", "prop", "repeat", "tc")
-"""The four robotic priors: the thesis' "all" arm (predict is not one of them)."""
-LOSS_ALIASES = {
-    "temporal_coherence": "tc",
-    "proportionality": "prop",
-    "causality": "caus",
-    "repeatability": "repeat",
-    "prediction": "predict",
-}
-NORM_ALIASES = {"no_norm": "none", "clip_norm": "clip", "init_norm": "initial", "cont_norm": "continuous"}
-NORM_ORDER = ("none", "clip", "initial", "continuous")
 FIGURE7_SEEDS = (1, 2)
 """The thesis' figure 7 compares seeds 1 and 2 (else the first two seeds stored are drawn)."""
 NO_AUX_ARMS = {"", "no aux", "no-aux", "noaux", "none", "baseline", "no_aux"}
@@ -52,12 +44,12 @@ def _losses(row: pd.Series) -> tuple[str, ...] | None:
         return None
     if isinstance(value, str):
         value = (value,) if value else ()
-    return tuple(sorted({LOSS_ALIASES.get(v, v) for v in value}))
+    return tuple(sorted({AUX_LOSS_NAMES.resolve(v) for v in value}))
 
 
 def loss_label(losses: Iterable[str]) -> str:
     """The legend label of a set of aux losses: "no aux", "tc", ..., "all" (the four priors), "caus+tc"."""
-    names = tuple(sorted({LOSS_ALIASES.get(v, v) for v in losses}))
+    names = tuple(sorted({AUX_LOSS_NAMES.resolve(v) for v in losses}))
     if not names:
         return "no aux"
     if names == PRIORS:
@@ -91,9 +83,9 @@ def norm_name(row: pd.Series) -> str:
     """Figure 8's column: the normaliser ("none", "clip", "initial", "continuous")."""
     name = row.get("norm.name")
     if isinstance(name, str):
-        return NORM_ALIASES.get(name, name)
+        return NORMALISER_NAMES.resolve(name)
     head = re.split(r"[+,]", str(row.get("arm") or ""))[0].strip()  # "clip + caus", "clip, no aux"
-    return NORM_ALIASES.get(head, head or "?")
+    return NORMALISER_NAMES.resolve(head) if head else "?"
 
 
 def env_base(env_id: str) -> str:

@@ -112,7 +112,9 @@ def _aux_grad_owners(cfg: RunConfig) -> set[str]:
     b = batch()
     groups = {f"actor.{k}": v for k, v in ag.actor.items()} | {f"critic.{k}": v for k, v in ag.critic.items()}
     groups |= {f"head.{key}.{k}": v for key, h in ag.heads.items() for k, v in h.items()}
-    total = sum((combine_aux(ag.aux_terms(o, b), ag.norm, cfg) for o in ag.owners), torch.zeros(1))
+    w, ratio = cfg.aux.weights, cfg.norm.aux_ratio
+    terms = (combine_aux(ag.aux_terms(o, b), ag.norm, weights=w, aux_ratio=ratio) for o in ag.owners)
+    total = sum(terms, torch.zeros(1))
     grads = torch.autograd.grad(total.sum(), list(groups.values()), allow_unused=True)
     hit = {name for name, g in zip(groups, grads, strict=True) if g is not None and g.abs().sum() > 0}
     return {".".join(n.split(".")[:2]) for n in hit}

@@ -9,7 +9,7 @@ import torch
 from torch import Tensor
 from torch.testing import assert_close
 
-from roboaux_lab.config import RunConfig, make_config
+from roboaux_lab.config import NormConfig, RunConfig, make_config
 from roboaux_lab.losses import NORMALISERS, Normaliser
 from roboaux_lab.losses.combine import combine_aux
 
@@ -25,9 +25,17 @@ def cfg_of(**overrides: Any) -> RunConfig:
     return make_config(overrides={k.replace("__", "."): v for k, v in overrides.items()})
 
 
+def from_cfg(name: str, cfg: RunConfig) -> Normaliser:
+    """As the agent builds it: the norm section and the one fidelity switch a normaliser reads."""
+    return NORMALISERS.get(name)(cfg.norm, legacy_initial_norm_shared=cfg.fidelity.legacy_initial_norm_shared)
+
+
+def combine(raw: dict[str, Tensor], n: Normaliser, cfg: RunConfig) -> Tensor:
+    return combine_aux(raw, n, weights=cfg.aux.weights, aux_ratio=cfg.norm.aux_ratio)
+
+
 def build(name: str, **overrides: Any) -> Normaliser:
-    cfg = cfg_of(norm__name=name, **overrides)
-    return NORMALISERS.get(name)(cfg)
+    return from_cfg(name, cfg_of(norm__name=name, **overrides))
 
 
 # --- none -------------------------------------------------------------------------------------
@@ -211,9 +219,22 @@ def test_initial_legacy_shared_uses_critic_constant() -> None:
 
 def test_initial_legacy_shared_comes_with_code_profile() -> None:
     cfg = make_config(profile="code", overrides={"norm.name": "initial"})
-    n = NORMALISERS.get("initial")(cfg)
+    n = from_cfg("initial", cfg)
     n.calibrate({"critic/tc": t([2.0]), "actor/tc": t([8.0])})
     assert_close(n.aux(t([4.0]), "actor/tc"), t([4 / (2 + 1e-12)]))
+
+
+def test_normalisers_take_their_config_section_alone() -> None:
+    # no RunConfig: the norm section, and the fidelity switch passed explicitly
+    clip = NORMALISERS.get("clip")(NormConfig(clip_value=0.5))
+    assert_close(clip.grads([t([[3.0, 4.0]])])[0], t([[0.3, 0.4]]))
+    cont = NORMALISERS.get("continuous")(NormConfig(eps=1.0, main_losses=False))
+    assert_close(cont.aux(t([3.0]), "critic/tc"), t([0.75]))
+    assert_close(cont.main(t([3.0])), t([3.0]))
+    for shared, expected in ((True, 4 / (2 + 1e-12)), (False, 4 / (8 + 1e-12))):
+        init = NORMALISERS.get("initial")(NormConfig(), legacy_initial_norm_shared=shared)
+        init.calibrate({"critic/tc": t([2.0]), "actor/tc": t([8.0])})
+        assert_close(init.aux(t([4.0]), "actor/tc"), t([expected]))
 
 
 def test_initial_state_dict_round_trip() -> None:
@@ -245,7 +266,7 @@ def test_stateless_normalisers_state_dict() -> None:
 
 def _norm_and_cfg(norm: str, **overrides: Any) -> tuple[Normaliser, RunConfig]:
     cfg = cfg_of(norm__name=norm, aux__losses=["tc", "caus"], **overrides)
-    return NORMALISERS.get(norm)(cfg), cfg
+    return from_cfg(norm, cfg), cfg
 
 
 RAW = {"critic/tc": t([2.0, 1.0]), "critic/caus": t([4.0, 3.0])}
@@ -254,51 +275,51 @@ RAW = {"critic/tc": t([2.0, 1.0]), "critic/caus": t([4.0, 3.0])}
 def test_combine_ratio_is_aux_ratio_times_mean() -> None:
     # clip combines by ratio with raw terms: 0.5 * (2 + 4) / 2 = 1.5, 0.5 * (1 + 3) / 2 = 1
     n, cfg = _norm_and_cfg("clip")
-    assert_close(combine_aux(RAW, n, cfg), t([1.5, 1.0]))
+    assert_close(combine(RAW, n, cfg), t([1.5, 1.0]))
 
 
 def test_combine_sum_is_plain_sum() -> None:
     n, cfg = _norm_and_cfg("none")
-    assert_close(combine_aux(RAW, n, cfg), t([6.0, 4.0]))
+    assert_close(combine(RAW, n, cfg), t([6.0, 4.0]))
 
 
 def test_combine_weights_multiply_a_term() -> None:
     # tc weight 3: sum (3*2 + 4, 3*1 + 3) = (10, 6); ratio 0.5 * (10, 6) / 2 = (2.5, 1.5)
     n, cfg = _norm_and_cfg("none", aux__weights={"tc": 3.0})
-    assert_close(combine_aux(RAW, n, cfg), t([10.0, 6.0]))
+    assert_close(combine(RAW, n, cfg), t([10.0, 6.0]))
     n, cfg = _norm_and_cfg("clip", aux__weights={"temporal_coherence": 3.0})  # alias key
-    assert_close(combine_aux(RAW, n, cfg), t([2.5, 1.5]))
+    assert_close(combine(RAW, n, cfg), t([2.5, 1.5]))
     # weight 0 removes the term from the sum but still counts in the mean's n
     n, cfg = _norm_and_cfg("clip", aux__weights={"caus": 0.0})
-    assert_close(combine_aux(RAW, n, cfg), t([0.5, 0.25]))
+    assert_close(combine(RAW, n, cfg), t([0.5, 0.25]))
 
 
 def test_combine_aux_ratio_changes_value() -> None:
     n, cfg = _norm_and_cfg("clip", norm__aux_ratio=1.0)
-    assert_close(combine_aux(RAW, n, cfg), t([3.0, 2.0]))
+    assert_close(combine(RAW, n, cfg), t([3.0, 2.0]))
     n, cfg = _norm_and_cfg("continuous", norm__aux_ratio=2.0)
     eps = 1e-5
     # each term normalised to ~1, then 2 * mean
     assert_close(
-        combine_aux(RAW, n, cfg),
+        combine(RAW, n, cfg),
         t([2 * (2 / (2 + eps) + 4 / (4 + eps)) / 2, 2 * (1 / (1 + eps) + 3 / (3 + eps)) / 2]),
     )
     # aux_ratio plays no role in sum mode
     n, cfg = _norm_and_cfg("none", norm__aux_ratio=7.0)
-    assert_close(combine_aux(RAW, n, cfg), t([6.0, 4.0]))
+    assert_close(combine(RAW, n, cfg), t([6.0, 4.0]))
 
 
 def test_combine_applies_the_normaliser_per_term() -> None:
     # initial: each term over its own constant, plain sum: 2/2 + 4/8 = 1.5; 1/2 + 3/8 = 0.875
     n, cfg = _norm_and_cfg("initial")
     n.calibrate({"critic/tc": t([2.0, 2.0]), "critic/caus": t([8.0, 8.0])})
-    assert_close(combine_aux(RAW, n, cfg), t([1.0 + 0.5, 0.5 + 0.375]))
+    assert_close(combine(RAW, n, cfg), t([1.0 + 0.5, 0.5 + 0.375]))
 
 
 def test_combine_single_term() -> None:
     n, cfg = _norm_and_cfg("clip")
     # 0.5 * 2 / 1
-    assert_close(combine_aux({"actor/tc": t([2.0])}, n, cfg), t([1.0]))
+    assert_close(combine({"actor/tc": t([2.0])}, n, cfg), t([1.0]))
 
 
 # --- slopes: what the hand-written backward passes scale by ------------------------------------
@@ -346,8 +367,8 @@ def test_stacked_slopes_weigh_and_average_like_combine_aux_by_hand() -> None:
         aux__losses=["caus", "tc"],
         aux__weights={"tc": 3.0},
     )
-    n = NORMALISERS.get("continuous")(cfg)
-    w = term_weights(["caus", "tc"], n, cfg).to(F64)
+    n = from_cfg("continuous", cfg)
+    w = term_weights(["caus", "tc"], n, weights=cfg.aux.weights, aux_ratio=cfg.norm.aux_ratio).to(F64)
     slopes = stacked_slopes(t([[[2.0]], [[-1.0]]]), ["caus", "tc"], ["critic"], n, w)
     # ratio: 0.5 * (N(caus) + 3 N(tc)) / 2, N' = 1 / (|L| + 0.5)
     assert_close(slopes[:, 0, 0], t([0.25 / 2.5, 0.75 / 1.5]))
@@ -358,15 +379,21 @@ def test_stacked_slopes_are_the_gradients_of_combine_aux(name: str) -> None:
     from roboaux_lab.losses.combine import stacked_slopes, term_weights
 
     cfg = cfg_of(norm__name=name, norm__eps=0.5, aux__losses=["caus", "tc"], aux__weights={"tc": 3.0})
-    n = NORMALISERS.get(name)(cfg)
+    n = from_cfg(name, cfg)
     values = t([[[2.0, -1.0], [0.5, 4.0]], [[-3.0, 1.5], [0.25, 8.0]]])  # (loss, owner, member)
     names, owners = ["caus", "tc"], ["actor", "critic"]
     raw = {f"{o}/{m}": values[i, j] for i, m in enumerate(names) for j, o in enumerate(owners)}
     if n.needs_calibration:
         n.calibrate({k: v * 2 for k, v in raw.items()})
-    stacked = stacked_slopes(values, names, owners, n, term_weights(names, n, cfg).to(F64))
+    stacked = stacked_slopes(
+        values,
+        names,
+        owners,
+        n,
+        term_weights(names, n, weights=cfg.aux.weights, aux_ratio=cfg.norm.aux_ratio).to(F64),
+    )
     for j, o in enumerate(owners):
         leaves = {k: v.clone().requires_grad_() for k, v in raw.items() if k.startswith(o + "/")}
-        grads = torch.autograd.grad(combine_aux(leaves, n, cfg).sum(), list(leaves.values()))
+        grads = torch.autograd.grad(combine(leaves, n, cfg).sum(), list(leaves.values()))
         for g, key in zip(grads, leaves, strict=True):
             assert_close(stacked[names.index(key.split("/")[1]), j], g)

@@ -14,7 +14,8 @@ from typing import Any, ClassVar, Literal, Protocol
 import torch
 from torch import Tensor
 
-from roboaux_lab.config import RunConfig
+from roboaux_lab.config import NormConfig
+from roboaux_lab.names import NORMALISER_NAMES
 from roboaux_lab.registry import Registry
 
 
@@ -51,8 +52,9 @@ class Stateless:
     needs_calibration: ClassVar[bool] = False
     slope_ignores_key: ClassVar[bool] = False
 
-    def __init__(self, cfg: RunConfig) -> None:
-        self.cfg = cfg
+    def __init__(self, norm: NormConfig, *, legacy_initial_norm_shared: bool = False) -> None:
+        # One signature for every normaliser (see NormaliserFactory); only initial reads the switch.
+        self.norm = norm
 
     def main(self, loss: Tensor) -> Tensor:
         return loss
@@ -92,4 +94,10 @@ def slope_of(fn: Callable[[Tensor], Tensor], loss: Tensor) -> Tensor | float:
     return d
 
 
-NORMALISERS: Registry[Callable[[RunConfig], Normaliser]] = Registry("normaliser")  # classes taking cfg
+class NormaliserFactory(Protocol):
+    """A registered normaliser class: its config section, and the one fidelity switch it may read."""
+
+    def __call__(self, norm: NormConfig, *, legacy_initial_norm_shared: bool = False) -> Normaliser: ...
+
+
+NORMALISERS: Registry[NormaliserFactory] = Registry(NORMALISER_NAMES)

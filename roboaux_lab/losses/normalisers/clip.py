@@ -24,13 +24,13 @@ def _scale(g: Tensor, factor: Tensor) -> Tensor:
     return g * factor.view(-1, *([1] * (g.dim() - 1)))
 
 
-@NORMALISERS.register("clip", aliases=("clip_norm",))
+@NORMALISERS.register("clip")
 class ClipNorm(Stateless):
     combine: ClassVar[Literal["ratio", "sum"]] = "ratio"
 
     def grads(self, grads: list[Tensor]) -> list[Tensor]:
-        c = self.cfg.norm.clip_value
-        if self.cfg.norm.clip_mode == "global":
+        c = self.norm.clip_value
+        if self.norm.clip_mode == "global":
             norm = torch.stack([_member_sq_norm(g) for g in grads]).sum(0).sqrt()
             factor = (c / norm.clamp(min=1e-12)).clamp(max=1.0)
             return [_scale(g, factor) for g in grads]

@@ -16,20 +16,20 @@ from roboaux_lab.losses.normalisers.base import NORMALISERS, Stateless
 from roboaux_lab.stacked import const
 
 
-@NORMALISERS.register("continuous", aliases=("cont_norm",))
+@NORMALISERS.register("continuous")
 class ContinuousNorm(Stateless):
     combine: ClassVar[Literal["ratio", "sum"]] = "ratio"
     slope_ignores_key: ClassVar[bool] = True
 
     def main(self, loss: Tensor) -> Tensor:
-        return continuous_normalise(loss, self.cfg.norm.eps) if self.cfg.norm.main_losses else loss
+        return continuous_normalise(loss, self.norm.eps) if self.norm.main_losses else loss
 
     def aux(self, loss: Tensor, key: str) -> Tensor:
-        return continuous_normalise(loss, self.cfg.norm.eps)
+        return continuous_normalise(loss, self.norm.eps)
 
     def main_slope(self, loss: Tensor) -> Tensor | float:
-        return self.aux_slope(loss, "") if self.cfg.norm.main_losses else 1.0
+        return self.aux_slope(loss, "") if self.norm.main_losses else 1.0
 
     def aux_slope(self, loss: Tensor, key: str) -> Tensor | float:
         """d/dL [L / (sg(|L|) + eps)] = 1 / (|L| + eps)."""
-        return (loss.detach().abs() + const(self.cfg.norm.eps, loss)).reciprocal()
+        return (loss.detach().abs() + const(self.norm.eps, loss)).reciprocal()

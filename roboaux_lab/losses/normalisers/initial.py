@@ -2,8 +2,8 @@
 
 The constants are measured once, after the warm-up and before any training, on one batch of
 ``norm.init_samples`` transitions. The actor and critic losses are not normalised (the final
-"noac" version). With ``fidelity.legacy_initial_norm_shared`` the critic owner's constant divides
-both owners' terms, as coded.
+"noac" version). With ``legacy_initial_norm_shared`` (the fidelity switch, passed in) the critic
+owner's constant divides both owners' terms, as coded.
 """
 
 from __future__ import annotations
@@ -12,22 +12,23 @@ from typing import Any, ClassVar, Literal
 
 from torch import Tensor
 
-from roboaux_lab.config import RunConfig
+from roboaux_lab.config import NormConfig
 from roboaux_lab.losses.normalisers.base import NORMALISERS, Stateless
 
 
-@NORMALISERS.register("initial", aliases=("init_norm",))
+@NORMALISERS.register("initial")
 class InitialNorm(Stateless):
     combine: ClassVar[Literal["ratio", "sum"]] = "sum"
     needs_calibration: ClassVar[bool] = True
 
-    def __init__(self, cfg: RunConfig) -> None:
-        super().__init__(cfg)
+    def __init__(self, norm: NormConfig, *, legacy_initial_norm_shared: bool = False) -> None:
+        super().__init__(norm)
+        self.shared = legacy_initial_norm_shared
         self.constants: dict[str, Tensor] = {}
 
     def _key(self, key: str) -> str:
         shared = "critic/" + key.split("/", 1)[1]
-        if self.cfg.fidelity.legacy_initial_norm_shared and shared in self.constants:
+        if self.shared and shared in self.constants:
             return shared
         return key
 

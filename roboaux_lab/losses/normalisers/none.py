@@ -7,6 +7,6 @@ from typing import ClassVar, Literal
 from roboaux_lab.losses.normalisers.base import NORMALISERS, Stateless
 
 
-@NORMALISERS.register("none", aliases=("no_norm",))
+@NORMALISERS.register("none")
 class NoNorm(Stateless):
     combine: ClassVar[Literal["ratio", "sum"]] = "sum"

@@ -1,0 +1,56 @@
+"""Names to their canonical form, and the range checks no type can express."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from roboaux_lab.config.schema import ConfigError, RunConfig
+from roboaux_lab.names import AUX_LOSS_NAMES, NORMALISER_NAMES, UnknownNameError
+
+
+def canonical_names(cfg: RunConfig) -> RunConfig:
+    """Aliases to canonical names (``roboaux_lab.names``), losses sorted: one job, one hash."""
+    try:
+        names = {AUX_LOSS_NAMES.canonical(n) for n in cfg.aux.losses}
+        weights = {AUX_LOSS_NAMES.canonical(k): v for k, v in cfg.aux.weights.items()}
+        norm = NORMALISER_NAMES.canonical(cfg.norm.name)
+    except UnknownNameError as e:
+        raise ConfigError(str(e)) from None
+    if len(names) != len(cfg.aux.losses):
+        raise ConfigError(f"config key 'aux.losses' names a loss twice: {list(cfg.aux.losses)}")
+    ordered = tuple(sorted(names))
+    return replace(
+        cfg, aux=replace(cfg.aux, losses=ordered, weights=weights), norm=replace(cfg.norm, name=norm)
+    )
+
+
+def check_values(cfg: RunConfig) -> None:
+    """Range checks that no type can express."""
+    lp, d, a = cfg.loop, cfg.ddpg, cfg.aux
+    positive = {
+        "loop.epochs": lp.epochs,
+        "loop.cycles": lp.cycles,
+        "loop.rollout_steps": lp.rollout_steps,
+        "ddpg.batch_size": d.batch_size,
+        "ddpg.replay_size": d.replay_size,
+        "net.width": cfg.net.width,
+        "net.depth": cfg.net.depth,
+        "ddpg.noise_adapt_interval": d.noise_adapt_interval,
+    }
+    for key, v in positive.items():
+        if v <= 0:
+            raise ConfigError(f"config key {key!r} must be positive, got {v}")
+    if lp.train_steps < 0 or lp.eval_every < 0 or (lp.eval_every and lp.eval_episodes < 1):
+        raise ConfigError(
+            "config keys 'loop.train_steps', 'loop.eval_every' must be >= 0 and "
+            "'loop.eval_episodes' >= 1 when evaluating"
+        )
+    if not 0 <= lp.warmup_cycles < lp.cycles * lp.epochs:
+        raise ConfigError("config key 'loop.warmup_cycles' must leave at least one training cycle")
+    if not 1 <= a.pair_min <= a.pair_max:
+        raise ConfigError("config keys 'aux.pair_min' <= 'aux.pair_max' must hold, both >= 1")
+    if len(set(a.losses)) != len(a.losses):
+        raise ConfigError(f"config key 'aux.losses' names a loss twice: {list(a.losses)}")
+    unknown = set(a.weights) - set(a.losses)
+    if unknown:
+        raise ConfigError(f"config key 'aux.weights' names losses not in aux.losses: {sorted(unknown)}")
