@@ -1,4 +1,4 @@
-"""Pure-numpy statistics for the reports: curve bands, IQM, bootstrap CIs, probability of improvement.
+"""Statistics for the reports (numpy, and scipy's t quantile): bands, IQM, bootstrap CIs, improvement.
 
 Shapes follow rliable's contract (Agarwal et al. 2021, "Deep RL at the edge of the statistical
 precipice"; github.com/google-research/rliable): a score matrix is ``(num_runs, num_tasks)``, one
@@ -6,8 +6,7 @@ column per task (here: per env), one row per run (seed). Tasks may have differen
 so the functions also accept a list of 1-D arrays, one per task. Randomness comes only from an
 explicit ``np.random.Generator`` (rliable's StratifiedBootstrap used the global RNG; we do not).
 
-Student's t quantile is computed here (regularised incomplete beta by continued fraction, then
-bisection) so the reports need neither scipy nor torch; it matches ``scipy.stats.t.ppf`` to ~1e-12.
+Student's t quantile is ``scipy.stats.t.ppf``; nothing here imports torch.
 """
 
 from __future__ import annotations
@@ -19,6 +18,7 @@ from typing import Literal, TypeAlias
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.stats import t as student_t
 
 Band = Literal["t68", "std", "ci95"]
 BANDS: dict[str, str] = {
@@ -31,73 +31,16 @@ Scores: TypeAlias = "NDArray[np.float64] | Sequence[ArrayLike]"
 # --- Student's t ------------------------------------------------------------------------------
 
 
-def _betacf(a: float, b: float, x: float) -> float:
-    """Continued fraction of the incomplete beta function (modified Lentz; Numerical Recipes 6.4)."""
-    tiny, eps = 1e-300, 1e-15
-    qab, qap, qam = a + b, a + 1.0, a - 1.0
-    c, d = 1.0, 1.0 - qab * x / qap
-    d = 1.0 / (d if abs(d) > tiny else tiny)
-    h = d
-    for m in range(1, 20_000):
-        m2 = 2 * m
-        for aa in (
-            m * (b - m) * x / ((qam + m2) * (a + m2)),
-            -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2)),
-        ):
-            d = 1.0 + aa * d
-            d = 1.0 / (d if abs(d) > tiny else tiny)
-            c = 1.0 + aa / c
-            c = c if abs(c) > tiny else tiny
-            h *= d * c
-        if abs(d * c - 1.0) < eps:
-            break
-    return h
-
-
-def betainc(a: float, b: float, x: float) -> float:
-    """Regularised incomplete beta function I_x(a, b) for a, b > 0 and 0 <= x <= 1."""
-    if x <= 0.0:
-        return 0.0
-    if x >= 1.0:
-        return 1.0
-    log_front = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
-    if x < (a + 1.0) / (a + b + 2.0):
-        return math.exp(log_front) * _betacf(a, b, x) / a
-    return 1.0 - math.exp(log_front) * _betacf(b, a, 1.0 - x) / b
-
-
-def t_cdf(t: float, df: float) -> float:
-    """CDF of Student's t with ``df`` degrees of freedom."""
-    tail = 0.5 * betainc(df / 2.0, 0.5, df / (df + t * t))
-    return 1.0 - tail if t > 0 else tail
-
-
 @lru_cache(maxsize=256)
 def t_ppf(q: float, df: float) -> float:
-    """Quantile of Student's t (``scipy.stats.t.ppf(q, df)``); NaN for df < 1 (as scipy gives for 0).
+    """Quantile of Student's t, ``scipy.stats.t.ppf(q, df)``; NaN for df < 1 or q outside (0, 1).
 
     Examples:
-        t_ppf(0.84, 2) ≈ 1.3121 (the thesis' band factor for 3 seeds), t_ppf(0.975, 1) = tan(0.475π).
+        t_ppf(0.84, 2) ≈ 1.3116 (the thesis' band factor for 3 seeds), t_ppf(0.975, 1) = tan(0.475π).
     """
     if not (df >= 1) or not 0.0 < q < 1.0:
         return math.nan
-    if q == 0.5:
-        return 0.0
-    if q < 0.5:
-        return -t_ppf(1.0 - q, df)
-    hi = 1.0
-    while t_cdf(hi, df) < q:
-        hi *= 2.0
-    lo = 0.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if t_cdf(mid, df) < q:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo <= 1e-14 * hi:
-            break
-    return 0.5 * (lo + hi)
+    return float(student_t.ppf(q, df))
 
 
 # --- bands --------------------------------------------------------------------------------------

@@ -11,20 +11,31 @@ from report_helpers import t_84_df2
 from roboaux_lab.reports import stats as st
 
 
+def _t_df4(p: float) -> float:
+    """t.ppf(p, 4) in closed form: a = 4p(1-p), t = ±2 sqrt(cos(arccos(sqrt a) / 3) / sqrt a - 1)."""
+    a = 4 * p * (1 - p)
+    return math.copysign(2 * math.sqrt(math.cos(math.acos(math.sqrt(a)) / 3) / math.sqrt(a) - 1), p - 0.5)
+
+
 def test_t_quantile_matches_closed_forms() -> None:
-    # df=1 is Cauchy: t_p = tan(pi (p - 1/2)); df=2: t_p = (2p-1)/sqrt(2p(1-p))
+    # df=1 is Cauchy: t_p = tan(pi (p - 1/2)); df=2: t_p = (2p-1)/sqrt(2p(1-p)); df=4 above
     assert st.t_ppf(0.975, 1) == pytest.approx(math.tan(math.pi * 0.475), rel=1e-10)
-    assert st.t_ppf(0.84, 2) == pytest.approx(t_84_df2(), rel=1e-10)  # 1.3116: the thesis' factor at n=3
-    assert st.t_ppf(0.975, 10) == pytest.approx(2.2281388519649385, rel=1e-9)  # printed tables
+    assert st.t_ppf(0.84, 2) == pytest.approx(t_84_df2(), rel=1e-10)
+    assert st.t_ppf(0.84, 2) == pytest.approx(1.3116, abs=5e-5)  # the thesis' band factor at n=3
+    assert st.t_ppf(0.975, 4) == pytest.approx(2.7764, abs=5e-5)
+    for q in (0.6, 0.84, 0.975):
+        assert st.t_ppf(q, 4) == pytest.approx(_t_df4(q), rel=1e-10)
+    assert st.t_ppf(0.975, 10) == pytest.approx(2.2281388519649385, rel=1e-9)
     assert st.t_ppf(0.16, 5) == pytest.approx(-st.t_ppf(0.84, 5))
+    assert st.t_ppf(0.5, 7) == 0.0
     assert math.isnan(st.t_ppf(0.84, 0))  # one seed: no band, as scipy's t.ppf(0.84, 0) is NaN
+    assert math.isnan(st.t_ppf(0.0, 3)) and math.isnan(st.t_ppf(1.0, 3))
 
 
-def test_t_quantile_matches_scipy_when_installed() -> None:
-    stats = pytest.importorskip("scipy.stats")
-    for df in (1, 2, 3, 5, 9, 30):
-        for q in (0.84, 0.975):
-            assert st.t_ppf(q, df) == pytest.approx(stats.t.ppf(q, df), rel=1e-9)
+def test_t_quantile_matches_printed_tables() -> None:
+    # two-sided 95% critical values as printed in any t table (3 decimals)
+    for df, value in ((3, 3.182), (5, 2.571), (9, 2.262), (30, 2.042)):
+        assert st.t_ppf(0.975, df) == pytest.approx(value, abs=5e-4)
 
 
 def test_bands_by_hand() -> None:
