@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 
 import torch
 import torch.nn.functional as F
@@ -65,11 +68,33 @@ def linear(x: Tensor, w: Tensor, b: Tensor) -> Tensor:
     return torch.baddbmm(b, x, w)
 
 
+LnRelu = Callable[[Tensor, Tensor, Tensor], Tensor]
+"""(h, gamma, beta) -> relu(LN(h) * gamma + beta): a fused implementation of a block's tail."""
+_FUSED: ContextVar[LnRelu | None] = ContextVar("roboaux_fused_ln_relu", default=None)
+
+
+@contextmanager
+def fused_blocks(op: LnRelu | None) -> Iterator[None]:
+    """Within the context, :func:`block` runs LN + affine + ReLU as ``op`` (None: the torch ops).
+
+    The agent's autograd path passes the fused C op here (:mod:`roboaux_lab.agent.fused`); this
+    module stays free of the agent, and every other caller keeps the torch ops' bits.
+    """
+    token = _FUSED.set(op)
+    try:
+        yield
+    finally:
+        _FUSED.reset(token)
+
+
 def block(p: Params, name: str, x: Tensor) -> Tensor:
     """ReLU(LN(x W + b)); LN normalises the feature axis, then scales per member."""
     h = linear(x, p[f"{name}.w"], p[f"{name}.b"])
     g = p.get(f"{name}.ln_g")
     if g is not None:
+        fused = _FUSED.get()
+        if fused is not None:
+            return fused(h, g, p[f"{name}.ln_b"])
         h = torch.addcmul(p[f"{name}.ln_b"], F.layer_norm(h, h.shape[-1:], eps=LN_EPS), g)
     return torch.relu(h)
 

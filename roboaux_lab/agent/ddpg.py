@@ -22,6 +22,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from roboaux_lab.agent import fused, kernels
 from roboaux_lab.agent.adam import StackedAdam
 from roboaux_lab.agent.manual import ManualStep, grad_stats, health
 from roboaux_lab.agent.networks import (
@@ -37,7 +38,7 @@ from roboaux_lab.agent.networks import (
 from roboaux_lab.config import Owner, RunConfig
 from roboaux_lab.losses import AUX_LOSSES, NORMALISERS, AuxBatch, AuxLoss, HeadShape, Normaliser
 from roboaux_lab.losses.combine import combine_aux
-from roboaux_lab.stacked import FlatParams, Params, flat_views, flat_width
+from roboaux_lab.stacked import FlatParams, LnRelu, Params, flat_views, flat_width, fused_blocks
 
 
 @dataclass
@@ -159,6 +160,10 @@ class PackAgent:
             and all(hasattr(lo, "grad") for lo in self.losses.values())
         )
         self.manual = ManualStep(self)
+        # autograd runs the blocks' LN + ReLU as the fused C op where it can; the manual path's
+        # autograd fallbacks keep the torch ops, so its runs keep their bits
+        fusable = cfg.ddpg.backprop == "autograd" and kernels.library() is not None
+        self.fused_op: LnRelu | None = fused.ln_relu if fusable else None
 
     # --- set-up -------------------------------------------------------------------------------
 
@@ -257,7 +262,7 @@ class PackAgent:
         """Initial-loss constants, measured once before the first update (spec section 3)."""
         if not self.owners:  # no aux loss: nothing to measure
             return
-        with torch.no_grad():
+        with torch.no_grad(), fused_blocks(self.fused_op):
             values = self.aux_terms_of(self.owners, b)
         self.norm.calibrate(values)
 
@@ -274,6 +279,10 @@ class PackAgent:
         """One train step for every member; returns (S,) statistics when ``record``."""
         if self.manual_main:
             return self._update_manual(b, record, diagnose)
+        with fused_blocks(self.fused_op):
+            return self._update_autograd(b, record, diagnose)
+
+    def _update_autograd(self, b: TrainBatch, record: bool, diagnose: bool) -> dict[str, Tensor]:
         cfg, stats = self.cfg, {}
         with torch.no_grad():
             q1 = critic(self.critic_t, b.obs1, actor(self.actor_t, b.obs1))
