@@ -258,6 +258,18 @@ def test_any_field_changes_hash() -> None:
     assert make_config().config_hash() == base
 
 
+def test_hashes_are_pinned() -> None:
+    # stored jobs are found by these hashes: a refactor that changes one orphans every stored run
+    # (bump SCHEMA_VERSION on purpose instead). Values from the code before config became a package.
+    assert make_config().config_hash() == "e63f1333cbf69dca39599e129bb58725b404b6c9871095f28c83fe1937c6795a"
+    cfg = make_config(
+        profile="code",
+        budget="smoke",
+        overrides={"aux.losses": ["repeatability", "prediction"], "norm.name": "init_norm"},
+    )
+    assert cfg.config_hash() == "6c2df7a2992d7a35a494cf47937f709d5456db9c0754f3f696022bd77113d262"
+
+
 def test_hash_is_sha256_of_canonical_json() -> None:
     cfg = make_config()
     js = cfg.canonical_json()
