@@ -1,7 +1,10 @@
 """Env steps/s per member, training included: roboaux packs vs Stable-Baselines3 DDPG.
 
 One process, one thread, HalfCheetah-v5, the thesis schedule (an epoch is 20 cycles x
-(100 env steps per member, then 50 train steps of batch 64)). Every configuration is measured
+(100 env steps per member, then 50 train steps of batch 64)). Each pack runs on both gradient
+paths (``ddpg.backprop`` manual and autograd, see docs/fidelity.md), the manual rows with three aux
+sets and the autograd rows with two, and the pack of 3 with all four losses once more on each path
+with ``ROBOAUX_KERNELS=torch`` (no fused C kernels). Every configuration is measured
 in interleaved rounds (the order is reversed every other round, SB3 is re-measured next to each
 pack size) and the median over all timed epochs is reported, because a shared machine drifts.
 
@@ -57,8 +60,12 @@ AUX_SETS: dict[str, tuple[str, ...]] = {
     "caus": ("caus",),
     "all4": ("tc", "prop", "caus", "repeat"),
 }
+# (ddpg.backprop, the aux sets measured on it); both paths sit side by side in every round
+PATHS: dict[str, tuple[str, ...]] = {"manual": ("none", "caus", "all4"), "autograd": ("none", "all4")}
 # The same pack measured on the torch ops a machine without a C compiler falls back to.
 FALLBACK = (3, "all4", "all4/torch")
+# The issue's decision rule: autograd within 15% of manual on this row deletes the manual path.
+DECISION = (3, "all4", 0.85)
 AUX_LABELS = {"none": "without aux", "caus": "with caus", "all4": "with all four aux losses"}
 SB3 = "sb3-ddpg"
 TARGETS = (  # (pack size, aux set, minimum ratio vs SB3 DDPG)
@@ -116,7 +123,7 @@ class Sample:
 
 @dataclass
 class Config:
-    name: str
+    name: str  # "<backprop> <aux set>[/torch]", or SB3
     members: int
     aux: tuple[str, ...] | None  # None: SB3
     samples: list[Sample] = field(default_factory=list)
@@ -127,14 +134,21 @@ class Config:
 
 class RoboauxBench:
     def __init__(
-        self, members: int, aux: tuple[str, ...], cycles: int, total_epochs: int, ops: str = "c"
+        self, members: int, aux: tuple[str, ...], cycles: int, total_epochs: int, ops: str = "c",
+        backprop: str = "manual",
     ) -> None:
         self.ops = ops  # ROBOAUX_KERNELS while this pack trains: "c" (fused kernels) or "torch"
         overrides = {"env.id": ENV_ID, "aux.losses": list(aux), "loop.epochs": total_epochs,
-                     "loop.eval_every": 0, "loop.cycles": cycles}
+                     "loop.eval_every": 0, "loop.cycles": cycles, "ddpg.backprop": backprop}
+        os.environ[kernels.ENV_SWITCH] = ops  # the agent picks its LN op when it is built
+        kernels.reset()
         cfgs = [make_config(budget="full", overrides={**overrides, "seed": s}) for s in range(members)]
         self.sink = MemorySink()
-        self.trainer = PackTrainer(cfgs, self.sink)
+        try:
+            self.trainer = PackTrainer(cfgs, self.sink)
+        finally:
+            os.environ[kernels.ENV_SWITCH] = "c"
+            kernels.reset()
         self.lp = cfgs[0].loop
         self.warm = False
 
@@ -242,28 +256,33 @@ def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+def variants(s: int) -> list[tuple[str, str, str]]:
+    """(row name, aux set, kernels) of pack size s: every path's aux sets, the fallback row at S=3."""
+    out = []
+    for backprop, sets in PATHS.items():
+        out += [(f"{backprop} {name}", name, "c") for name in sets]
+        if s == FALLBACK[0]:
+            out.append((f"{backprop} {FALLBACK[2]}", FALLBACK[1], "torch"))
+    return out
+
+
 def run(rounds: int, epochs: int, cycles: int, raw_steps: int) -> dict[str, Any]:
     total_epochs = 1 + rounds * epochs
     epoch_steps = cycles * make_config(budget="full").loop.rollout_steps
     configs: dict[tuple[int, str], Config] = {}
     benches: dict[tuple[int, str], RoboauxBench | SB3Bench] = {}
     for s in PACK_SIZES:
-        for name, aux in AUX_SETS.items():
-            configs[s, name] = Config(name, s, aux)
-            benches[s, name] = RoboauxBench(s, aux, cycles, total_epochs)
-    fs, faux, fname = FALLBACK
-    configs[fs, fname] = Config(fname, fs, AUX_SETS[faux])
-    benches[fs, fname] = RoboauxBench(fs, AUX_SETS[faux], cycles, total_epochs, ops="torch")
+        for row, aux, ops in variants(s):
+            configs[s, row] = Config(row, s, AUX_SETS[aux])
+            benches[s, row] = RoboauxBench(s, AUX_SETS[aux], cycles, total_epochs, ops, row.split()[0])
     sb3 = Config(SB3, 1, None)
     sb3_bench = SB3Bench(epoch_steps)
     raw: list[float] = []
-    # One round: raw env rate, then per pack size SB3 followed by that size's three aux sets.
+    # One round: raw env rate, then per pack size SB3 followed by that size's rows on both paths.
     plan: list[tuple[int, str] | None] = []
     for s in PACK_SIZES:
         plan.append(None)
-        plan += [(s, name) for name in AUX_SETS]
-        if s == FALLBACK[0]:
-            plan.append((s, FALLBACK[2]))
+        plan += [(s, row) for row, _, _ in variants(s)]
     t_start = time.perf_counter()
     for r in range(rounds):
         order = plan if r % 2 == 0 else plan[::-1]
@@ -274,7 +293,7 @@ def run(rounds: int, epochs: int, cycles: int, raw_steps: int) -> dict[str, Any]
             samples = bench.measure(epochs)
             cfg.samples += samples
             rates = ", ".join(f"{x.rate:,.0f}" for x in samples)
-            log(f"  {cfg.name:>8} S={cfg.members}: {rates} env steps/s per member"
+            log(f"  {cfg.name:>19} S={cfg.members}: {rates} env steps/s per member"
                 f"  [{time.perf_counter() - t_start:,.0f}s]")
     return {"configs": configs, "sb3": sb3, "raw": raw, "epoch_steps": epoch_steps}
 
@@ -298,7 +317,7 @@ def summarise(res: dict[str, Any], meta: dict[str, Any], settings: dict[str, Any
         })
     targets = []
     for s, name, need in TARGETS:
-        pm = res["configs"][s, name].median()
+        pm = res["configs"][s, f"manual {name}"].median()
         bound = raw / s / base
         targets.append({
             "target": f"pack of {s} {AUX_LABELS[name]} >= {need:g}x SB3 DDPG",
@@ -308,8 +327,18 @@ def summarise(res: dict[str, Any], meta: dict[str, Any], settings: dict[str, Any
             "per_member_bound": bound, "per_member_reachable": bound >= need,
         })
     fs, faux, fname = FALLBACK
-    fused, fallback = res["configs"][fs, faux].median(), res["configs"][fs, fname].median()
-    return {"machine": meta, "settings": settings, "fused_over_torch_ops": fused / fallback,
+    med = {key: cfg.median() for key, cfg in res["configs"].items()}
+    fused_over_torch = {bp: med[fs, f"{bp} {faux}"] / med[fs, f"{bp} {fname}"] for bp in PATHS}
+    ds, daux, bar = DECISION
+    ratio = med[ds, f"autograd {daux}"] / med[ds, f"manual {daux}"]
+    paths = {  # autograd over manual, per pack size and aux set both paths ran
+        f"S={s} {name}": med[s, f"autograd {name}"] / med[s, f"manual {name}"]
+        for s in PACK_SIZES for name in PATHS["autograd"]
+    }
+    decision = {"row": f"S={ds} {daux}", "autograd_over_manual": ratio, "bar": bar,
+                "delete_manual": ratio >= bar, "autograd_over_manual_all": paths}
+    return {"machine": meta, "settings": settings, "fused_over_torch_ops": fused_over_torch,
+            "decision": decision,
             "sb3_kwargs": {k: str(v) for k, v in SB3_KWARGS.items()},
             "sb3_differences": list(SB3_DIFFERENCES), "raw_env_steps_per_s": raw,
             "raw_env_samples": res["raw"], "rows": rows, "targets": targets}
@@ -327,13 +356,13 @@ def report(out: dict[str, Any]) -> None:
           f"batch 64); {st['rounds']} interleaved round(s) x {st['epochs']} timed epoch(s) after 1 untimed; "
           f"median over timed epochs" + ("   [--quick: NOT for reporting]" if st["quick"] else ""))
     print()
-    head = (f"{'config':<19}{'S':>3}{'steps/s/member':>16}{'aggregate':>11}{'x SB3/member':>14}"
+    head = (f"{'config':<28}{'S':>3}{'steps/s/member':>16}{'aggregate':>11}{'x SB3/member':>14}"
             f"{'x SB3 aggr.':>13}   spread (min-max per member)")
     print(head)
     print("-" * len(head))
     for r in out["rows"]:
         lo, hi = r["spread"]
-        print(f"{r['config']:<19}{r['members']:>3}{r['per_member']:>16,.0f}{r['aggregate']:>11,.0f}"
+        print(f"{r['config']:<28}{r['members']:>3}{r['per_member']:>16,.0f}{r['aggregate']:>11,.0f}"
               f"{r['ratio_per_member']:>14.2f}{r['ratio_aggregate']:>13.2f}   {lo:,.0f}-{hi:,.0f}")
     raw = out["raw_env_steps_per_s"]
     base = out["rows"][0]["per_member"]
@@ -341,9 +370,16 @@ def report(out: dict[str, Any]) -> None:
     print("per-member upper bound = raw / S (ignoring all training): "
           + ", ".join(f"S={s}: {raw / s:,.0f}/s = {raw / s / base:.2f}x SB3" for s in PACK_SIZES))
     fs, faux, fname = FALLBACK
+    loaded = "loaded" if kernels.library() is not None else "NOT loaded: every row used torch ops"
+    ratios = ", ".join(f"{bp} {x:.2f}x" for bp, x in out["fused_over_torch_ops"].items())
     print(f"fused C kernels vs the torch ops of a machine without a compiler (S={fs}, {faux}): "
-          f"{out['fused_over_torch_ops']:.2f}x ('roboaux {fname}' above; kernels "
-          f"{'loaded' if kernels.library() is not None else 'NOT loaded: both rows used torch ops'})")
+          f"{ratios} (the '{fname}' rows above; kernels {loaded})")
+    d = out["decision"]
+    print("autograd / manual, aggregate: " + ", ".join(
+        f"{k} {v:.2f}" for k, v in d["autograd_over_manual_all"].items()))
+    verdict = "delete the manual path" if d["delete_manual"] else "keep the manual path"
+    print(f"decision rule (issue 10): autograd / manual on {d['row']} = {d['autograd_over_manual']:.2f}, "
+          f"{'>=' if d['delete_manual'] else '<'} {d['bar']:.2f}: {verdict}")
     print("\ntargets (ratio per member | aggregate = S x per member):")
     for t in out["targets"]:
         ok = {True: "MET", False: "not met"}
