@@ -1,6 +1,6 @@
-"""`roboaux db`: inspect, migrate and export the run store.
+"""``roboaux db``: inspect, migrate and export the run store.
 
-The lead CLI attaches it with `app.add_typer(db_app, name="db")`.
+:mod:`roboaux_lab.commands.app` attaches it with ``app.add_typer(db_app, name="db")``.
 """
 
 from __future__ import annotations

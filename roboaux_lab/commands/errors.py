@@ -22,7 +22,7 @@ _ERRORS: tuple[tuple[str, str], ...] = (
     ("roboaux_lab.agent.envs", "EnvError"),
     ("roboaux_lab.agent.kernels", "KernelError"),  # ROBOAUX_KERNELS set to neither c nor torch
     ("roboaux_lab.train.checkpoint", "CheckpointError"),
-    ("roboaux_lab.train.loop", "PackError"),
+    ("roboaux_lab.train.errors", "PackError"),
     ("roboaux_lab.studies.errors", "StudyError"),
     ("roboaux_lab.runner.errors", "RunnerError"),
     ("roboaux_lab.db.errors", "StoreError"),  # a missing database or study, a schema to migrate

@@ -23,7 +23,10 @@ STYLE = {
 
 
 class ProgressDisplay:
-    """A :class:`~roboaux_lab.runner.pool.RunEvents` drawing rich progress bars; a context manager."""
+    """A :class:`~roboaux_lab.runner.RunEvents` drawing rich progress bars; a context manager.
+
+    The runner reports through that protocol and never imports this module.
+    """
 
     def __init__(self, console: Console, study: str, total: int, max_retries: int) -> None:
         self.console, self.max_retries = console, max_retries

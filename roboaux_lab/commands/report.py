@@ -1,9 +1,9 @@
 """``roboaux report``: the thesis' figures and tables from your own runs.
 
-The lead CLI attaches it with ``app.add_typer(report_app, name="report")``. Commands are thin: they
-call :mod:`roboaux_lab.reports.make` / :mod:`roboaux_lab.reports.index` and print what was written
-and what is missing. Exit codes: 0 written; 1 nothing at all could be drawn (an empty store, a study
-with no finished runs); 2 bad input (unknown key, band, format, env).
+:mod:`roboaux_lab.commands.app` attaches it with ``app.add_typer(report_app, name="report")``.
+Commands are thin: they call :mod:`roboaux_lab.reports.make` / :mod:`roboaux_lab.reports.index` and
+print what was written and what is missing. Exit codes: 0 written; 1 nothing at all could be drawn
+(an empty store, a study with no finished runs); 2 bad input (unknown key, band, format, env).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
-from roboaux_lab.errors import clean_errors
+from roboaux_lab.commands.errors import clean_errors
 from roboaux_lab.reports.errors import ReportError
 
 report_app = typer.Typer(

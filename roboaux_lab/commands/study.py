@@ -6,15 +6,13 @@ Every command takes a study name from ``studies/`` or a path to a study file, an
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.markup import escape
 
-from roboaux_lab.errors import clean_errors
+from roboaux_lab.commands.errors import clean_errors
 from roboaux_lab.studies.spec import StudySpec, load_study, study_files, with_overrides
 from roboaux_lab.studies.validate import parse_seed_text
 
@@ -32,7 +30,7 @@ clean = clean_errors  # known errors (store errors included) -> one red line, no
 def default_studies_dir() -> Path:
     """./studies, or the studies folder of the source tree this package is installed from."""
     here = Path("studies")
-    repo = Path(__file__).resolve().parents[2] / "studies"
+    repo = Path(__file__).resolve().parents[2] / "studies"  # roboaux_lab/commands/ -> the repo
     return here if here.is_dir() or not repo.is_dir() else repo
 
 
@@ -84,8 +82,8 @@ def _pack(jobs: list[Any], workers: int, pack: int | None) -> int:
 @clean
 def list_(studies_dir: StudiesDir = None) -> None:
     """The study files in studies/, with what they feed and their size."""
+    from roboaux_lab.commands.study_output import list_table
     from roboaux_lab.studies.errors import StudyError
-    from roboaux_lab.studies.tables import list_table
 
     folder = studies_dir or default_studies_dir()
     rows: list[tuple[Path, StudySpec | Exception]] = []
@@ -109,11 +107,12 @@ def show(
     studies_dir: StudiesDir = None,
 ) -> None:
     """Arms x envs x seeds, the job count and an estimated cost."""
-    from roboaux_lab.studies import estimate, expand, tables
+    from roboaux_lab.commands import study_output
+    from roboaux_lab.studies import estimate, expand
 
     spec = load(name, env, seeds, budget, studies_dir)
     jobs = expand(spec)
-    Console().print(tables.show(spec, jobs, estimate(jobs, workers, _pack(jobs, workers, pack))))
+    Console().print(study_output.show(spec, jobs, estimate(jobs, workers, _pack(jobs, workers, pack))))
 
 
 @study_app.command()
@@ -130,9 +129,10 @@ def plan(
     studies_dir: StudiesDir = None,
 ) -> None:
     """Dry run: per cell, the jobs new / done / running / failed, and what `study run` would run."""
+    from roboaux_lab.commands import study_output
     from roboaux_lab.db import RunStore
     from roboaux_lab.runner.jobs import job_views, runnable_packs
-    from roboaux_lab.studies import estimate, expand, tables
+    from roboaux_lab.studies import estimate, expand
 
     spec = load(name, env, seeds, budget, studies_dir)
     jobs, url = expand(spec), _url(db)
@@ -142,15 +142,15 @@ def plan(
     todo = [v.job for v in views if v.runnable(retries)]
     console = Console()
     console.print(f"[bold]{spec.store_name}[/] against {url}")
-    changed = tables.changed_since_last_run(store, spec)
+    changed = study_output.changed_since_last_run(store, spec)
     if changed:
         console.print(
             f"[yellow]note[/]: {', '.join(changed)} changed since the study last ran; the jobs of "
             "the old version stay in the store under this study"
         )
-    console.print(tables.plan_table(views, retries))
+    console.print(study_output.plan_table(views, retries))
     cost = estimate(todo, workers, size) if todo else None
-    console.print(tables.plan_summary(views, retries, runnable_packs(views, size, retries), size, cost))
+    console.print(study_output.plan_summary(views, retries, runnable_packs(views, size, retries), size, cost))
 
 
 @study_app.command()
@@ -172,42 +172,12 @@ def run(
 
     Finished jobs are skipped, so running the same command again is how a study resumes.
     """
+    from roboaux_lab.commands.foreground import run_in_foreground
     from roboaux_lab.runner import RunOptions
 
     spec = load(name, env, seeds, budget, studies_dir)
     options = RunOptions(workers=workers, pack=pack, runs_dir=runs_dir, max_retries=retries, prune=prune)
     run_in_foreground(spec, _url(db), options, Console(), status_hint=f"roboaux study status {name}")
-
-
-def run_in_foreground(spec: StudySpec, url: str, options: Any, console: Console, status_hint: str) -> None:
-    """Run a study with live progress bars and a summary; exit 1 if jobs failed for good."""
-    from roboaux_lab.agent import kernels
-    from roboaux_lab.runner import run_study
-
-    with warnings.catch_warnings():  # said once here, as a line, not as a warning per worker
-        warnings.simplefilter("ignore")
-        kernels.library()  # a bad ROBOAUX_KERNELS fails here; built once, before the workers load it
-    if (why := kernels.unavailable()) is not None:
-        console.print(f"[yellow]note[/]: {escape(why)}")
-    from roboaux_lab.runner.display import ProgressDisplay
-    from roboaux_lab.studies import tables
-
-    n = len(spec.envs) * len(spec.arms) * len(spec.seeds)
-    plural = "s" if options.workers > 1 else ""
-    console.print(
-        f"[bold]{spec.store_name}[/]: {n} jobs on {options.workers} worker{plural}; store {url}; "
-        f"job folders in {options.runs_dir}/"
-    )
-    with ProgressDisplay(console, spec.store_name, n, options.max_retries) as display:
-        result = run_study(spec, url, options, display)
-    console.print(tables.summary(result.views, options.max_retries))
-    failed = [v for v in result.views if v.state == "failed"]
-    if failed:
-        console.print(
-            f"[red]{len(failed)} jobs failed[/]: {status_hint} shows the last error; "
-            "the tracebacks are in the store and each job's log.txt"
-        )
-        raise typer.Exit(1)
 
 
 @study_app.command()
@@ -222,9 +192,10 @@ def status(
     studies_dir: StudiesDir = None,
 ) -> None:
     """Counts by state, each running job's epoch and heartbeat age, an ETA and the last error."""
+    from roboaux_lab.commands import study_output
     from roboaux_lab.db import RunStore, StoreNotFoundError
     from roboaux_lab.runner.jobs import job_views, running
-    from roboaux_lab.studies import expand, tables
+    from roboaux_lab.studies import expand
 
     spec, url = load(name, env, seeds, budget, studies_dir), _url(db)
     store = RunStore(url)
@@ -234,7 +205,7 @@ def status(
     except StoreNotFoundError:
         run = []
     again = f"roboaux study run {name}" + (f" --budget {budget}" if budget else "")
-    Console().print(tables.status(spec.store_name, url, views, run, retries, again))
+    Console().print(study_output.status(spec.store_name, url, views, run, retries, again))
 
 
 @study_app.command("prune")

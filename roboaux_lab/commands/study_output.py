@@ -1,4 +1,7 @@
-"""What the ``study`` commands print: rich tables and lines, built from specs, jobs and store views."""
+"""What the ``study`` commands print: rich tables and lines, built from specs, jobs and store views.
+
+(Not to be confused with :mod:`roboaux_lab.reports.tables`, the thesis' Table 1.)
+"""
 
 from __future__ import annotations
 

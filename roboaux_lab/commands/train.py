@@ -10,16 +10,83 @@ from __future__ import annotations
 import shutil
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
+import typer
 from rich.console import Console
 
-from roboaux_lab.config import make_config
-from roboaux_lab.runner.options import RunOptions
+from roboaux_lab.commands.errors import clean_errors
+from roboaux_lab.config import ConfigError, config_keys, make_config
 from roboaux_lab.studies.spec import Arm, StudySpec
-from roboaux_lab.train.run import job_dir
 
 STUDY = "train"
+
+
+def parse_sets(values: list[str] | None) -> dict[str, Any]:
+    """--set key=value pairs; values are TOML scalars or arrays (true, 0.01, ["tc", "caus"])."""
+    import tomllib
+
+    out: dict[str, Any] = {}
+    for item in values or []:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise ConfigError(f"--set {item!r}: expected key=value; keys: {', '.join(config_keys())}")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = raw  # a bare word is a string
+    return out
+
+
+@clean_errors
+def train(
+    env: Annotated[str, typer.Option(help="Gymnasium env id, e.g. HalfCheetah-v5.")] = "HalfCheetah-v5",
+    aux: Annotated[
+        str, typer.Option(help="Aux losses, comma-separated: tc,prop,caus,repeat,predict; '' = none.")
+    ] = "",
+    apply: Annotated[
+        str, typer.Option(help="Which representation the aux losses train: actor, critic, both.")
+    ] = "both",
+    norm: Annotated[str, typer.Option(help="Normaliser: none, clip, initial, continuous.")] = "continuous",
+    seed: Annotated[
+        list[int] | None, typer.Option(help="Seed; repeat it to train several seeds as one pack.")
+    ] = None,
+    budget: Annotated[str, typer.Option(help="full (500 epochs), quick (50) or smoke (seconds).")] = "quick",
+    epochs: Annotated[int | None, typer.Option(help="Override the budget's number of epochs.")] = None,
+    profile: Annotated[
+        str, typer.Option(help="thesis (text, bugs fixed) or code (bug-compatible).")
+    ] = "thesis",
+    set_: Annotated[
+        list[str] | None, typer.Option("--set", help="Any config key=value (repeatable).")
+    ] = None,
+    db: Annotated[
+        str | None, typer.Option(help="Run store URL (default: $ROBOAUX_DB, else db/roboaux.sqlite).")
+    ] = None,
+    runs_dir: Annotated[Path, typer.Option(help="Where job folders (checkpoints, replay) go.")] = Path(
+        "runner"
+    ),
+    fresh: Annotated[bool, typer.Option(help="Ignore existing checkpoints and start over.")] = False,
+) -> None:
+    """Train one job (or one pack of seeds) with a progress bar; its metrics land in the run store
+    (study "train"), and rerunning the same command resumes it or finds it done."""
+    overrides = {
+        "aux.losses": [a for a in aux.split(",") if a],
+        "aux.apply_to": apply,
+        "norm.name": norm,
+        **parse_sets(set_),
+    }
+    train_command(
+        env=env,
+        seeds=seed or [0],
+        budget=budget,
+        epochs=epochs,
+        profile=profile,
+        overrides=overrides,
+        db=db,
+        runs_dir=runs_dir,
+        fresh=fresh,
+        console=Console(),
+    )
 
 
 def arm_label(overrides: Mapping[str, Any]) -> str:
@@ -65,8 +132,11 @@ def train_command(
     fresh: bool,
     console: Console,
 ) -> None:
+    # the store, the runner and the trainer load only once a training really starts
+    from roboaux_lab.commands.foreground import run_in_foreground
     from roboaux_lab.db import resolve_url
-    from roboaux_lab.studies.cli import run_in_foreground
+    from roboaux_lab.runner.options import RunOptions
+    from roboaux_lab.train.job_dir import job_dir
 
     spec = train_spec(env, seeds, budget, profile, overrides, epochs)
     if fresh:  # start over from scratch: checkpoints and replay go, stored finished runs stay

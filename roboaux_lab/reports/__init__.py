@@ -12,8 +12,8 @@ Layout (compute apart from drawing, as rliable keeps ``metrics``/``library`` apa
 - :mod:`~roboaux_lab.reports.figures`, :mod:`~roboaux_lab.reports.architecture`,
   :mod:`~roboaux_lab.reports.render`: drawing (frames in, Axes/Figures out);
 - :mod:`~roboaux_lab.reports.tables`: Table 1; :mod:`~roboaux_lab.reports.scores`: the statistics table;
-- :mod:`~roboaux_lab.reports.make`, :mod:`~roboaux_lab.reports.index`, :mod:`~roboaux_lab.reports.cli`:
-  files and the ``roboaux report`` commands.
+- :mod:`~roboaux_lab.reports.make`, :mod:`~roboaux_lab.reports.index`: the files that the ``roboaux
+  report`` commands (:mod:`roboaux_lab.commands.report`) write.
 
 Nothing here imports torch or the trainer: reports read only the store. See docs/reports.md.
 """

@@ -12,8 +12,8 @@ from sqlalchemy import create_engine
 from store_helpers import make_cfg
 from typer.testing import CliRunner
 
+from roboaux_lab.commands.db import db_app
 from roboaux_lab.db import SCHEMA_VERSION, RunStore
-from roboaux_lab.db.cli import db_app
 from roboaux_lab.db.export import TABLES
 
 runner = CliRunner()

@@ -7,7 +7,7 @@ import io
 from rich.console import Console
 from study_helpers import REPO_STUDIES
 
-from roboaux_lab.runner.display import ProgressDisplay
+from roboaux_lab.commands.progress import ProgressDisplay
 from roboaux_lab.runner.jobs import job_views
 from roboaux_lab.studies import expand, load_study, with_overrides
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from roboaux_lab.reports.cli import report_app
+from roboaux_lab.commands.report import report_app
 
 runner = CliRunner()
 

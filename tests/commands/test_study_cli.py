@@ -8,7 +8,7 @@ from pathlib import Path
 from study_helpers import REPO_STUDIES, write_study
 from typer.testing import CliRunner
 
-from roboaux_lab.studies.cli import study_app
+from roboaux_lab.commands.study import study_app
 
 WIDE = {"COLUMNS": "200"}
 

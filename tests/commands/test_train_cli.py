@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from roboaux_lab.cli import app
+from roboaux_lab.commands.app import app
 from roboaux_lab.db import RunStore, curves
 
 runner = CliRunner()

@@ -53,7 +53,7 @@ def test_readers_do_not_disturb_a_running_writer(sqlite_url: str) -> None:
 
 def test_writer_import_stays_light() -> None:
     code = (
-        "import sys, roboaux_lab.db as d, roboaux_lab.db.cli\n"
+        "import sys, roboaux_lab.db as d, roboaux_lab.commands.db\n"
         "assert 'torch' not in sys.modules and 'pandas' not in sys.modules, sorted(sys.modules)\n"
         "d.curves\n"
         "assert 'torch' not in sys.modules and 'pandas' in sys.modules\n"

@@ -34,7 +34,7 @@ def test_drawing_a_figure_never_imports_torch(store_url: str, tmp_path: Path) ->
     code = f"""
 import sys
 from pathlib import Path
-import roboaux_lab.reports, roboaux_lab.reports.cli
+import roboaux_lab.reports, roboaux_lab.commands.report
 from roboaux_lab.reports import make, index
 make.figure("figure5", db={store_url!r}, out=Path({str(tmp_path)!r}))
 make.figure("figure2", env="HalfCheetah-v5", out=Path({str(tmp_path)!r}))

@@ -18,7 +18,7 @@ from roboaux_lab.train.sink import MemorySink
 
 TIMING = ("perf/", "total/duration")
 REPO = Path(__file__).resolve().parents[2]
-CLI = "import sys; from roboaux_lab.studies.cli import study_app; sys.exit(study_app())"
+CLI = "import sys; from roboaux_lab.commands.study import study_app; sys.exit(study_app())"
 
 
 def new_store(tmp_path: Path, name: str = "store.sqlite") -> RunStore:

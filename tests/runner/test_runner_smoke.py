@@ -12,9 +12,9 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+from roboaux_lab.commands.study import default_studies_dir, study_app
 from roboaux_lab.db import RunStore
 from roboaux_lab.studies import expand, load_study, with_overrides
-from roboaux_lab.studies.cli import default_studies_dir, study_app
 
 pytestmark = pytest.mark.mujoco
 

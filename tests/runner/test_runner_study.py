@@ -12,9 +12,9 @@ from runner_helpers import assert_same_curve, cli_process, reference_curve
 from study_helpers import write_study
 from typer.testing import CliRunner
 
+from roboaux_lab.commands.study import study_app
 from roboaux_lab.db import RunStore
 from roboaux_lab.studies import JobSpec, expand, load_study
-from roboaux_lab.studies.cli import study_app
 
 WIDE = {"COLUMNS": "200"}
 

@@ -1,0 +1,45 @@
+"""The root ``roboaux`` app: ``--version``, ``train`` and the ``study``, ``db`` and ``report`` groups."""
+
+from __future__ import annotations
+
+import sys
+from typing import Annotated
+
+import typer
+
+from roboaux_lab.commands.db import db_app
+from roboaux_lab.commands.report import report_app
+from roboaux_lab.commands.study import study_app
+from roboaux_lab.commands.train import train
+
+app = typer.Typer(
+    name="roboaux",
+    help="Robotic auxiliary losses for DDPG: train, run studies, query the store, draw the thesis' figures.",
+    rich_markup_mode="rich",
+    context_settings={"help_option_names": ["-h", "--help"]},
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+)
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", help="Print the version and exit.")] = False,
+) -> None:
+    """roboaux-lab: reproduce the thesis' experiments and figures from your own runs."""
+    if version:
+        from roboaux_lab import __version__
+
+        typer.echo(__version__)
+        raise typer.Exit()
+
+
+# Registration order is the order `roboaux --help` lists them in.
+app.command()(train)
+app.add_typer(study_app, name="study")
+app.add_typer(db_app, name="db")
+app.add_typer(report_app, name="report")
+
+
+def main() -> None:  # pragma: no cover - python -m roboaux_lab
+    app(prog_name="roboaux", args=sys.argv[1:])
