@@ -28,3 +28,22 @@ def kernel_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch)
         pytest.skip("no C compiler: the kernels cannot be built here")
     yield request.param
     kernels.reset()
+
+
+GRADIENT_PATHS = [("manual", "c"), ("manual", "torch"), ("autograd", "c"), ("autograd", "torch")]
+
+
+@pytest.fixture(params=GRADIENT_PATHS, ids=[f"{b}-{k}" for b, k in GRADIENT_PATHS])
+def gradient_path(request: pytest.FixtureRequest) -> Iterator[str]:
+    """Runs a test on every gradient path: ddpg.backprop (the value given) x ROBOAUX_KERNELS
+    (the fused C kernels, or the torch ops). Its own patch: a test's monkeypatch.undo() keeps it."""
+    from roboaux_lab.agent import kernels
+
+    backprop, ops = request.param
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(kernels.ENV_SWITCH, ops)
+        kernels.reset()
+        if ops == "c" and kernels.library() is None:
+            pytest.skip("no C compiler: the kernels cannot be built here")
+        yield backprop
+    kernels.reset()

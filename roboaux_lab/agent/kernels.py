@@ -1,6 +1,6 @@
 """Fused LayerNorm + affine + ReLU kernels in C (``kernels.c``), built on first use, via ctypes.
 
-The hand-written passes of :mod:`roboaux_lab.agent.backprop` spend most of a width-64 update
+The hand-written passes of :mod:`roboaux_lab.agent.gradients.backprop` spend most of a width-64 update
 streaming (N, B, 64) tensors through one torch op after another; one C loop per row does a
 block's forward or backward in a single pass. The library is compiled with the system's C
 compiler (``$CC``, else ``cc``) into ``$ROBOAUX_KERNEL_CACHE`` (default

@@ -30,7 +30,6 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from roboaux_lab.agent import kernels
 from roboaux_lab.db import AttemptStateError, ClaimedJob, RunStore
 from roboaux_lab.runner.prune import prune_replay
 from roboaux_lab.runner.worker import Ended, EpochDone, Started, Terminated, WorkerTask, ignore_stop_signals
@@ -188,11 +187,8 @@ class PackRun:
                 self._wipe(i)
                 self.store.set_resumed_from(self.claimed[i].attempt_id, None)
             trainer = PackTrainer(cfgs, sink, dirs)
-        # how gradients were computed: the paths agree to rounding, not bit for bit
-        if trainer.cfg.ddpg.backprop == "autograd":
-            ops = "autograd"
-        else:
-            ops = "manual backprop, " + ("fused C kernels" if kernels.library() is not None else "torch ops")
+        # which gradient path computed each step: the paths agree to rounding, not bit for bit
+        ops = trainer.agent.gradients
         for i in members:
             c = self.claimed[i]
             how = f"resumes after epoch {trainer.epoch}" if trainer.epoch else "starts from scratch"

@@ -6,11 +6,9 @@ from collections.abc import Iterator
 
 import pytest
 import torch
-from lab_fixtures import tiny
 from torch import Tensor
 
 from roboaux_lab.agent import fused, kernels
-from roboaux_lab.agent.ddpg import PackAgent
 from roboaux_lab.stacked import LN_EPS, block, dense_block, fused_blocks
 
 
@@ -110,20 +108,3 @@ def test_block_runs_the_fused_op_only_inside_the_context(lib: object) -> None:
     assert calls == [1]
     assert torch.equal(block(p, "l", x), plain)  # the context is gone
     torch.testing.assert_close(inside, plain, rtol=1e-5, atol=1e-6)
-
-
-def test_the_autograd_path_uses_the_op_where_the_kernels_load(monkeypatch: pytest.MonkeyPatch) -> None:
-    def op_of(choice: str, backprop: str) -> object:
-        monkeypatch.setenv(kernels.ENV_SWITCH, choice)
-        kernels.reset()
-        if choice == "c" and kernels.library() is None:
-            pytest.skip("no C compiler: the kernels cannot be built here")
-        ag = PackAgent(tiny(ddpg__backprop=backprop), 3, 2, [torch.Generator().manual_seed(0)])
-        return ag.fused_op
-
-    try:
-        assert op_of("c", "autograd") is fused.ln_relu
-        assert op_of("torch", "autograd") is None  # ROBOAUX_KERNELS=torch keeps the torch ops
-        assert op_of("c", "manual") is None  # the manual path's fallbacks keep their bits
-    finally:
-        kernels.reset()

@@ -45,12 +45,15 @@ def _restore_process_state() -> Iterator[None]:
 
 
 def _setup(
-    tmp_path: Path, seeds: tuple[int, ...] = (0, 1), epochs: int = 3, store_name: str = "store.sqlite"
+    tmp_path: Path,
+    seeds: tuple[int, ...] = (0, 1),
+    epochs: int = 3,
+    store_name: str = "store.sqlite",
+    backprop: str = "manual",
 ) -> tuple[RunStore, list[JobSpec], Path]:
     store = new_store(tmp_path, store_name)
-    spec = load_study(
-        write_study(tmp_path, "p", arms={"caus": {"aux.losses": ["caus"]}}, seeds=seeds, epochs=epochs)
-    )
+    arm = {"aux.losses": ["caus"], "ddpg.backprop": backprop}
+    spec = load_study(write_study(tmp_path, "p", arms={"caus": arm}, seeds=seeds, epochs=epochs))
     return store, prepare_study(store, spec), tmp_path / "runner"
 
 
@@ -77,8 +80,10 @@ def _states(store: RunStore, job: JobSpec) -> list[str]:
     return [a.state for a in store.attempts(job.hash)]
 
 
-def test_a_pack_gives_each_member_its_own_attempt_curve_checkpoints_and_log(tmp_path: Path) -> None:
-    store, jobs, runs = _setup(tmp_path)
+def test_a_pack_gives_each_member_its_own_attempt_curve_checkpoints_and_log(
+    tmp_path: Path, gradient_path: str
+) -> None:
+    store, jobs, runs = _setup(tmp_path, backprop=gradient_path)
     q = _work(store, runs)
     (claim,) = q.of(Claimed)
     assert [h for _, h in claim.jobs] == [j.hash for j in jobs]
@@ -91,7 +96,7 @@ def test_a_pack_gives_each_member_its_own_attempt_curve_checkpoints_and_log(tmp_
         arts = store.artifacts(att.id)
         assert [a.epoch for a in arts if a.kind == "checkpoint"] == [1, 2, 3]
         log = (runs / job.hash[:16] / "log.txt").read_text()
-        assert "starts from scratch; pack of 2; manual backprop, " in log
+        assert f"starts from scratch; pack of 2; main and aux steps: {gradient_path} (" in log
         assert "epoch 3/3" in log and "succeeded" in log
 
 
@@ -102,7 +107,7 @@ def test_a_diverged_member_ends_diverged_while_the_rest_of_its_pack_goes_on(
         def __init__(self, *args: Any, **kwargs: Any) -> None:
             super().__init__(*args, **kwargs)
             with torch.no_grad():
-                self.agent.critic_net.head.flat[1] = float("nan")  # member 1 (seed 1) only
+                self.agent.nets.critic.head.flat[1] = float("nan")  # member 1 (seed 1) only
 
     monkeypatch.setattr(pack_mod, "PackTrainer", Poisoned)
     store, jobs, runs = _setup(tmp_path)
@@ -144,10 +149,17 @@ def _interrupt_after_epoch(monkeypatch: pytest.MonkeyPatch, epochs: int) -> None
     monkeypatch.setattr(PackTrainer, "_epoch", epoch)
 
 
+# two paths here, for time: tests/train/test_loop.py resumes on all four
+@pytest.mark.parametrize(
+    "gradient_path",
+    [("manual", "c"), ("autograd", "torch")],
+    indirect=True,
+    ids=["manual-c", "autograd-torch"],
+)
 def test_ctrl_c_interrupts_the_pack_and_the_next_claim_resumes_it_from_its_checkpoint(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, gradient_path: str
 ) -> None:
-    store, jobs, runs = _setup(tmp_path)
+    store, jobs, runs = _setup(tmp_path, backprop=gradient_path)
     _interrupt_after_epoch(monkeypatch, 1)
     _work(store, runs)
     assert [_states(store, j) for j in jobs] == [["interrupted"], ["interrupted"]]

@@ -37,8 +37,8 @@ def assert_same(a: list[tuple[int, dict[str, float]]], b: list[tuple[int, dict[s
             assert same, f"epoch {ep} {k}: {ma[k]} != {mb[k]}"
 
 
-def test_same_config_and_seed_give_identical_metrics() -> None:
-    cfg = tiny(aux__losses=["caus", "tc"])
+def test_same_config_and_seed_give_identical_metrics(gradient_path: str) -> None:
+    cfg = tiny(aux__losses=["caus", "tc"], ddpg__backprop=gradient_path)
     a, b = MemorySink(), MemorySink()
     train_pack([cfg], a)
     train_pack([cfg], b)
@@ -53,14 +53,27 @@ def test_another_seed_gives_another_curve() -> None:
     assert a.curve(0, "train/loss_critic") != b.curve(0, "train/loss_critic")
 
 
+# Each gradient path; on the manual ones ROBOTIC is the hand-written aux step, ALL_AUX its autograd
+# fallback (predict). The autograd path runs one aux step for both, so it skips ROBOTIC (time).
+PACK_CASES = [
+    *[(path, profile, losses) for path in [("manual", "c"), ("manual", "torch")]
+      for profile, losses in [("thesis", ALL_AUX), ("code", ALL_AUX), ("thesis", ROBOTIC)]],
+    (("autograd", "c"), "thesis", ALL_AUX),
+    (("autograd", "c"), "code", ALL_AUX),
+    (("autograd", "torch"), "thesis", ALL_AUX),
+]  # fmt: skip
+
+
 @pytest.mark.parametrize(
-    ("profile", "losses"),
-    [("thesis", ALL_AUX), ("code", ALL_AUX), ("thesis", ROBOTIC)],  # ROBOTIC: hand-written aux step
+    ("gradient_path", "profile", "losses"),
+    PACK_CASES,
+    indirect=["gradient_path"],
+    ids=[f"{b}-{k}-{p}-{'all' if ls == ALL_AUX else 'robotic'}" for (b, k), p, ls in PACK_CASES],
 )
 def test_a_pack_gives_each_member_its_solo_curve_bit_for_bit(
-    profile: str, losses: list[str], kernel_path: str
+    gradient_path: str, profile: str, losses: list[str]
 ) -> None:
-    cfgs = [tiny(profile, seed=s, aux__losses=losses) for s in (3, 1, 2)]
+    cfgs = [tiny(profile, seed=s, aux__losses=losses, ddpg__backprop=gradient_path) for s in (3, 1, 2)]
     pack = MemorySink()
     train_pack(cfgs, pack)
     for member, cfg in enumerate(cfgs):
@@ -89,8 +102,8 @@ def _resume_matches(cfg: RunConfig, tmp_path: Path, stop_after: int = 1) -> None
     assert_same(curves(part, 0) + curves(rest, 0), curves(full, 0))
 
 
-def test_resume_equals_uninterrupted(tmp_path: Path) -> None:
-    _resume_matches(tiny(aux__losses=ALL_AUX, loop__epochs=3), tmp_path)
+def test_resume_equals_uninterrupted(tmp_path: Path, gradient_path: str) -> None:
+    _resume_matches(tiny(aux__losses=ALL_AUX, loop__epochs=3, ddpg__backprop=gradient_path), tmp_path)
 
 
 @pytest.mark.mujoco
@@ -118,7 +131,7 @@ def test_a_diverged_member_is_frozen_and_the_others_go_on() -> None:
     sink = MemorySink()
     trainer = PackTrainer(cfgs, sink)
     with torch.no_grad():
-        trainer.agent.critic_net.head.flat[1] = float("nan")  # member 1 only
+        trainer.agent.nets.critic.head.flat[1] = float("nan")  # member 1 only
     result = trainer.run()
     assert result.states == ["succeeded", "diverged"]
     assert sink.ended[0][:3] == (1, "diverged", 1)
@@ -225,7 +238,7 @@ def test_a_crash_while_the_replay_is_rewritten_leaves_the_last_checkpoint_whole(
 
 
 def test_huge_finite_losses_are_not_divergence_but_a_non_finite_one_is() -> None:
-    from roboaux_lab.agent.manual import health
+    from roboaux_lab.agent.diagnostics import health
     from roboaux_lab.train.metrics import CycleStats
 
     big = torch.tensor([3e38, 1.0, 3e38])  # float32: 3e38 + 3e38 overflows to inf

@@ -2,7 +2,7 @@
 
 At width 64 an update costs per-operation overhead, not arithmetic, and autograd adds its own
 per node (graph records, saved tensors, the engine's traversal). These functions run the same
-layers as :mod:`roboaux_lab.stacked` in ``no_grad`` mode, keep what the backward needs, and
+layers as :mod:`roboaux_lab.agent.networks` in ``no_grad`` mode, keep what the backward needs, and
 compute the gradients with bmm for the kernels. A LayerNorm block's LN, affine and ReLU run as
 one fused C kernel each way (:mod:`roboaux_lab.agent.kernels`), or, where no C compiler is
 available, as the torch ops autograd's formulas use (``native_layer_norm(_backward)``,
@@ -122,3 +122,15 @@ def representation_bwd(p: Params, caches: list[BlockCache], gz: Tensor, grads: d
     for i in reversed(range(len(caches))):
         assert g is not None
         g = block_bwd(p, f"repr.{i}", caches[i], g, grads, need_input=i > 0)
+
+
+def actor_head_fwd(p: Params, z: Tensor) -> Tensor:
+    """mu = tanh(z W + b), as :func:`roboaux_lab.agent.networks.actor_head`."""
+    return torch.tanh(linear(z, p["pi.w"], p["pi.b"]))
+
+
+def critic_head_fwd(p: Params, x: Tensor) -> tuple[Tensor, Tensor, BlockCache]:
+    """Q of the rows x = [z, a] (the action after the representation), as
+    :func:`roboaux_lab.agent.networks.critic_head`; with the hidden layer and its cache."""
+    h, cache = block_fwd(p, "q.h", x)
+    return linear(h, p["q.out.w"], p["q.out.b"]).squeeze(-1), h, cache

@@ -1,0 +1,41 @@
+"""The hand-written layer passes equal autograd's, block by block."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from roboaux_lab.agent.gradients import backprop as bp
+from roboaux_lab.agent.networks import actor_head, critic_head
+from roboaux_lab.stacked import block, dense_block
+
+
+def test_block_backward_matches_autograd(kernel_path: str) -> None:
+    gens = [torch.Generator().manual_seed(s) for s in range(2)]
+    p: dict[str, Tensor] = {}
+    dense_block(p, "l", 7, 6, gens, layer_norm=True)
+    p = {k: (v + 0.1 * torch.randn(v.shape)).requires_grad_() for k, v in p.items()}
+    x = torch.randn(2, 9, 7, requires_grad=True)
+    gy = torch.randn(2, 9, 6)
+    ref = torch.autograd.grad((block(p, "l", x) * gy).sum(), [x, *p.values()])
+    with torch.no_grad():
+        out, cache = bp.block_fwd(p, "l", x)
+        grads: dict[str, Tensor] = {}
+        gx = bp.block_bwd(p, "l", cache, gy, grads)
+    if kernel_path == "torch":
+        assert torch.equal(out, block(p, "l", x))  # the forward is the reference's, bit for bit
+    else:
+        torch.testing.assert_close(out, block(p, "l", x), rtol=1e-5, atol=1e-6)
+    for mine, theirs in zip([gx, *(grads[k] for k in p)], ref, strict=True):
+        torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-6)
+
+
+def test_the_heads_forward_is_the_networks(kernel_path: str) -> None:
+    gens = [torch.Generator().manual_seed(s) for s in range(2)]
+    p: dict[str, Tensor] = {"pi.w": torch.randn(2, 6, 3), "pi.b": torch.randn(2, 1, 3)}
+    dense_block(p, "q.h", 8, 5, gens, layer_norm=True)
+    p |= {"q.out.w": torch.randn(2, 5, 1), "q.out.b": torch.randn(2, 1, 1)}
+    z, a = torch.randn(2, 4, 6), torch.rand(2, 4, 2)
+    assert torch.equal(bp.actor_head_fwd(p, z), actor_head(p, z))
+    q, _, _ = bp.critic_head_fwd(p, torch.cat([z, a], -1))
+    torch.testing.assert_close(q, critic_head(p, z, a), rtol=1e-5, atol=1e-6)
