@@ -109,17 +109,23 @@ def make_engine(url: str, *, readonly: bool = False, create: bool = False) -> En
 
 
 SQLITE_HEADER = b"SQLite format 3\x00"
+_CHECKED: set[Path] = set()  # SQLite files this process has checked (and may hold locks on)
 
 
 def _check_sqlite_file(path: Path) -> None:
     """Refuse a file that exists but is not a SQLite database, before SQLite opens it.
 
     An empty file is a valid empty database; anything else must start with SQLite's header.
-    Reading 16 bytes changes nothing, so the file is left as it was.
+    Reading 16 bytes changes nothing, so the file is left as it was. Only the first time this
+    process opens the path: closing any descriptor of a file drops the POSIX locks that SQLite's
+    open connections in this process hold on it, so the header is never read again afterwards.
     """
+    if path in _CHECKED:
+        return
     if path.is_dir():
         raise NotADatabaseError(f"{path} is a folder, not a SQLite database; give a file path")
     if not path.exists() or path.stat().st_size == 0:
+        _CHECKED.add(path)  # SQLite will write its own header into it
         return
     with path.open("rb") as f:
         head = f.read(len(SQLITE_HEADER))
@@ -127,6 +133,7 @@ def _check_sqlite_file(path: Path) -> None:
         raise NotADatabaseError(
             f"{path} is not a SQLite database (left untouched); give a .sqlite file or a new path"
         )
+    _CHECKED.add(path)
 
 
 def _enable_wal(cur: Any) -> None:
