@@ -22,16 +22,23 @@ app = typer.Typer(
 )
 
 
-@app.callback()
-def _root(
-    version: Annotated[bool, typer.Option("--version", help="Print the version and exit.")] = False,
-) -> None:
-    """roboaux-lab: reproduce the thesis' experiments and figures from your own runs."""
-    if version:
+def _print_version(value: bool) -> None:
+    if value:
         from roboaux_lab import __version__
 
         typer.echo(__version__)
         raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        # eager: handled before typer asks for a command, so `roboaux --version` alone works
+        typer.Option("--version", help="Print the version and exit.", is_eager=True, callback=_print_version),
+    ] = False,
+) -> None:
+    """roboaux-lab: reproduce the thesis' experiments and figures from your own runs."""
 
 
 # Registration order is the order `roboaux --help` lists them in.

@@ -28,3 +28,10 @@ def test_python_dash_m_runs_the_same_app() -> None:
         [sys.executable, "-m", "roboaux_lab", "study", "--help"], capture_output=True, text=True, check=True
     )
     assert "Usage: roboaux study" in done.stdout and "plan" in done.stdout
+
+
+def test_version_alone_prints_the_version() -> None:
+    from roboaux_lab import __version__
+
+    res = CliRunner().invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.output.strip() == __version__
