@@ -282,4 +282,9 @@ def train_pack(
     should_stop: Callable[[], bool] | None = None,
 ) -> PackResult:
     """Train (or resume, where every workdir holds a checkpoint) a pack of members."""
-    return PackTrainer(cfgs, sink, workdirs).run(should_stop)
+    try:
+        return PackTrainer(cfgs, sink, workdirs).run(should_stop)
+    finally:
+        # flush-to-zero is process-wide: a caller that trains in-process (tests, `roboaux train`)
+        # gets its own float arithmetic back unchanged
+        torch.set_flush_denormal(False)
