@@ -19,7 +19,7 @@ from rich.markup import escape
 _ERRORS: tuple[tuple[str, str], ...] = (
     ("roboaux_lab.config", "ConfigError"),
     ("roboaux_lab.registry", "UnknownNameError"),
-    ("roboaux_lab.agent.envs", "EnvError"),
+    ("roboaux_lab.env_ids", "EnvError"),  # the same class as roboaux_lab.agent.envs.EnvError
     ("roboaux_lab.agent.kernels", "KernelError"),  # ROBOAUX_KERNELS set to neither c nor torch
     ("roboaux_lab.train.checkpoint", "CheckpointError"),
     ("roboaux_lab.train.errors", "PackError"),

@@ -30,6 +30,9 @@ def run_in_foreground(
         console.print(f"[yellow]note[/]: {escape(why)}")
     from roboaux_lab.commands import study_output
     from roboaux_lab.commands.progress import ProgressDisplay
+    from roboaux_lab.runner.run import check_run
+
+    check_run(spec, url, options)  # bad options, envs or store fail here, before any progress is drawn
 
     n = len(spec.envs) * len(spec.arms) * len(spec.seeds)
     plural = "s" if options.workers > 1 else ""

@@ -17,6 +17,7 @@ from rich.console import Console
 
 from roboaux_lab.commands.errors import clean_errors
 from roboaux_lab.config import ConfigError, config_keys, make_config
+from roboaux_lab.env_ids import env_spec
 from roboaux_lab.studies.spec import Arm, StudySpec
 
 STUDY = "train"
@@ -102,6 +103,7 @@ def train_spec(
     env: str, seeds: list[int], budget: str, profile: str, overrides: Mapping[str, Any], epochs: int | None
 ) -> StudySpec:
     arm_overrides = dict(overrides) | ({"loop.epochs": epochs} if epochs is not None else {})
+    env_spec(env)  # an unknown env id fails here, before the store, a job folder or a progress bar
     for s in seeds:  # bad keys, values and names fail here, before any store or process exists
         make_config(profile=profile, budget=budget, overrides={**arm_overrides, "env.id": env, "seed": s})
     return StudySpec(

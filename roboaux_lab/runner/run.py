@@ -52,13 +52,7 @@ def run_study(
         KeyboardInterrupt: After the running attempts were recorded as interrupted.
     """
     options = options or RunOptions()
-    if options.workers < 1:
-        raise RunnerError(f"--workers must be at least 1, got {options.workers}")
-    if options.pack is not None and options.pack < 1:
-        raise RunnerError(f"--pack must be at least 1, got {options.pack}")
-    for env_id in spec.envs:  # an env the trainer cannot drive (not a Box) fails here, not in a worker
-        env_dims(env_id)
-    init_store(url)
+    check_run(spec, url, options)
     store = RunStore(url)
     try:
         jobs = prepare_study(store, spec)
@@ -69,6 +63,23 @@ def run_study(
         return RunResult(spec.store_name, tuple(job_views(store, jobs)), pack)
     finally:
         store.close()
+
+
+def check_run(spec: StudySpec, url: str, options: RunOptions) -> None:
+    """Everything that can be refused before a job starts: options, envs, then the store (created
+    or migrated here). Idempotent, so a caller may check before it draws any progress.
+
+    Raises:
+        RunnerError: Bad options. EnvError: an env the trainer cannot drive. StoreError: a store
+            that cannot be opened (not a database, a newer schema).
+    """
+    if options.workers < 1:
+        raise RunnerError(f"--workers must be at least 1, got {options.workers}")
+    if options.pack is not None and options.pack < 1:
+        raise RunnerError(f"--pack must be at least 1, got {options.pack}")
+    for env_id in spec.envs:  # an env the trainer cannot drive (not a Box) fails here, not in a worker
+        env_dims(env_id)
+    init_store(url)
 
 
 def init_store(url: str, tries: int = 6) -> None:

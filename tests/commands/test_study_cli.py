@@ -113,3 +113,16 @@ def test_bad_input_is_one_red_line_and_exit_code_2(tmp_path: Path) -> None:
         assert code == 2, out
         assert "error:" in out and message in out, out
         assert "Traceback" not in out
+        assert " jobs on " not in out  # refused before the run's header and progress bars
+
+
+def test_a_store_path_that_is_not_a_database_is_one_line_and_left_untouched(tmp_path: Path) -> None:
+    notes = tmp_path / "notes.toml"
+    notes.write_text("a = 1\n")
+    for command in ("status", "plan", "run"):
+        args = [command, "actor-critic", "--studies-dir", str(REPO_STUDIES), "--budget", "smoke"]
+        code, out = _run(*args, "--db", f"sqlite:///{notes}")
+        assert code == 2, out
+        assert out.strip().splitlines() == [f"error: {notes} is not a SQLite database (left untouched); "
+                                            "give a .sqlite file or a new path"], out
+    assert notes.read_text() == "a = 1\n" and sorted(p.name for p in tmp_path.iterdir()) == ["notes.toml"]

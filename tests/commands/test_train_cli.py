@@ -63,6 +63,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], messa
     assert res.exit_code == 2
     assert message in res.output
     assert "Traceback" not in res.output
+    assert "train jobs" not in res.output and "job folders" not in res.output  # validated first
     assert not db.exists()  # nothing was created for a command that could not start
 
 
