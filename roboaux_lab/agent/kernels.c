@@ -1,5 +1,6 @@
 /* Fused LayerNorm -> affine -> ReLU, forward and backward, for the stacked blocks of
- * roboaux_lab/agent/backprop.py (built and loaded by roboaux_lab/agent/kernels.py).
+ * roboaux_lab/agent/gradients/backprop.py and the torch op of roboaux_lab/agent/fused.py (built and
+ * loaded by roboaux_lab/agent/kernels.py).
  *
  * At width 64 the torch ops of one block (native_layer_norm, addcmul, relu; threshold_backward,
  * native_layer_norm_backward, mul, two sums) each stream the whole (N, B, D) tensor once; here

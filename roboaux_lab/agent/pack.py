@@ -17,7 +17,7 @@ from roboaux_lab.agent.gradients import GradientPath, GradientPathError, Step, d
 from roboaux_lab.agent.gradients.autograd import AutogradPath
 from roboaux_lab.agent.gradients.manual import ManualPath
 from roboaux_lab.agent.parts import Objective, Optimisers, PackNets, TrainBatch
-from roboaux_lab.config import RunConfig
+from roboaux_lab.config import Owner, RunConfig
 from roboaux_lab.losses import Normaliser
 from roboaux_lab.stacked import Params
 
@@ -74,9 +74,9 @@ class PackAgent:
 
     # --- the update ---------------------------------------------------------------------------
 
-    def aux_terms(self, owner: str, b: TrainBatch) -> dict[str, Tensor]:
+    def aux_terms(self, owner: Owner, b: TrainBatch) -> dict[str, Tensor]:
         """Raw aux losses {"<owner>/<loss>": (S,)} on ``owner``'s current representation."""
-        return self.autograd.aux_terms([owner], b)  # type: ignore[list-item]
+        return self.autograd.aux_terms([owner], b)
 
     def calibrate(self, b: TrainBatch) -> None:
         """Initial-loss constants, measured once before the first update (thesis section 3)."""

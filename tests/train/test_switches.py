@@ -38,7 +38,7 @@ SWITCHES: dict[str, tuple[dict[str, Any], Any]] = {
     "ddpg.noise_coef": ({}, 1.2),
     "ddpg.noise_adapt_interval": ({}, 1),
     "ddpg.adam_eps": ({}, 1e-2),
-    "ddpg.backprop": (CAUS, "autograd"),  # the same gradients to float rounding, other bits
+    "ddpg.backprop": (CAUS, "autograd"),  # rounding only; that it runs the path: tests/agent/gradients
     "aux.losses": ({}, ["caus"]),
     "aux.apply_to": (CAUS, "critic"),
     "aux.lam": (CAUS, 1.0),

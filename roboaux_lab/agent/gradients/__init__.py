@@ -8,7 +8,7 @@
   and refuses, at agent construction, anything else it does not implement (:meth:`supports`).
 
 A path is built from the agent's public parts (:mod:`roboaux_lab.agent.parts`) and reads
-nothing else. Both give the same gradients to float rounding (tests/agent/test_gradients.py);
+nothing else. Both give the same gradients to float rounding (tests/agent/gradients/test_paths.py);
 what the manual one buys is measured by bench/throughput.py (docs/fidelity.md).
 """
 

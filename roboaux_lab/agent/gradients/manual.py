@@ -47,6 +47,8 @@ class ManualPath:
 
     def __init__(self, cfg: RunConfig, nets: PackNets, objective: Objective, optim: Optimisers) -> None:
         kernels.library()  # built (or found missing, or refused) now, not in the first update
+        # main() feeds the 4S pass [s', s, s, s'] and reads its rows in this order
+        assert PackNets.REPR_ROWS == ("actor_t", "actor", "critic", "critic_t"), PackNets.REPR_ROWS
         self.cfg, self.nets, self.objective, self.optim = cfg, nets, objective, optim
         s = self.members = nets.members
         rshape = nets.actor.repr.shapes
