@@ -262,6 +262,50 @@ def stats(
     _show(res)
 
 
+VERDICT_STYLE = {"supported": "green", "contradicted": "red", "inconclusive": "yellow", "missing": "dim"}
+
+
+@report_app.command()
+@clean_errors
+@_reported
+def claims(
+    profile: Annotated[
+        str | None, typer.Option("--profile", help="Profile of the runs to read (default: thesis).")
+    ] = None,
+    budget: Annotated[
+        str | None,
+        typer.Option(
+            "--budget", help="Budget of the runs to read (default: full if stored, else the most runs)."
+        ),
+    ] = None,
+    db: DbOpt = None,
+    last: Annotated[int, typer.Option("--last", help="Final epochs averaged into each run's score.")] = 10,
+    reps: Annotated[int, typer.Option("--reps", help="Bootstrap replications.")] = 10_000,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap (same seed, same numbers).")] = 0,
+    out: OutOpt = Path("reports"),
+) -> None:
+    """The thesis' claims (figures 4-8), each beside the measured effect and a verdict (reports/claims.md)."""
+    from rich.table import Table
+
+    from roboaux_lab.reports import claims_report
+
+    res, result = claims_report.claims_report(
+        db=db, budget=budget, profile=profile, last=last, reps=reps, seed=seed, out=out
+    )
+    shown = claims_report.display(result.table)
+    table = Table(title=f"The thesis' claims ({res.detail})", title_justify="left")
+    for col in shown.columns:
+        table.add_column(str(col), overflow="fold")
+    at = list(shown.columns).index("verdict")
+    for row in shown.itertuples(index=False):
+        cells = [escape(str(v)) for v in row]
+        style = VERDICT_STYLE.get(str(row[at]))
+        cells[at] = f"[{style}]{cells[at]}[/]" if style else cells[at]
+        table.add_row(*cells)
+    out_console.print(table)
+    _show(res)
+
+
 @report_app.command("all")
 @clean_errors
 @_reported

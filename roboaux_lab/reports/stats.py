@@ -234,6 +234,36 @@ def poi_bootstrap_ci(
     return point, lo, hi
 
 
+def difference_bootstrap_ci(
+    x: Scores,
+    y: Scores,
+    *,
+    rng: np.random.Generator,
+    reps: int = 10_000,
+    size: float = 0.95,
+) -> tuple[float, float, float]:
+    """Mean of x minus mean of y (per task, then averaged over tasks) with a stratified bootstrap CI.
+
+    x's and y's runs are resampled independently within each task, as in :func:`poi_bootstrap_ci`;
+    unpaired, because two arms' runs of one seed share only their start.
+
+    Returns:
+        (point, lower, upper) of the percentile interval.
+    """
+    xs, ys = _tasks(x), _tasks(y)
+    if len(xs) != len(ys):
+        raise ValueError(f"x has {len(xs)} tasks but y has {len(ys)}")
+    if any(t.size == 0 for t in (*xs, *ys)):
+        raise ValueError("every task needs at least one run")
+    point = float(np.mean([a.mean() - b.mean() for a, b in zip(xs, ys, strict=True)]))
+    per_task = [
+        _resample(a, reps, rng).mean(axis=1) - _resample(b, reps, rng).mean(axis=1)
+        for a, b in zip(xs, ys, strict=True)
+    ]
+    lo, hi = _percentile_ci(np.mean(per_task, axis=0), size)
+    return point, lo, hi
+
+
 def distinct_resamples(n: int) -> int:
     """How many different multisets a bootstrap of n runs can draw: C(2n−1, n) (10 for n = 3)."""
     return math.comb(2 * n - 1, n)
