@@ -50,6 +50,8 @@ def test_thesis_defaults() -> None:
 def test_code_profile_tau_and_quick_budget() -> None:
     assert make_config(profile="code").ddpg.tau == 0.01
     assert make_config(profile="code").fidelity.profile == "code"
+    # continuous-norm eps: the published runs' 1e-9 under code; the final code's 1e-5 by default
+    assert (make_config(profile="code").norm.eps, make_config().norm.eps) == (1e-9, 1e-5)
     quick = make_config(budget="quick")
     assert quick.loop.epochs == 50
     assert quick.budget == "quick"
@@ -262,12 +264,13 @@ def test_hashes_are_pinned() -> None:
     # stored jobs are found by these hashes: a refactor that changes one orphans every stored run
     # (bump SCHEMA_VERSION on purpose instead). Values from the code before config became a package.
     assert make_config().config_hash() == "e63f1333cbf69dca39599e129bb58725b404b6c9871095f28c83fe1937c6795a"
-    cfg = make_config(
-        profile="code",
-        budget="smoke",
-        overrides={"aux.losses": ["repeatability", "prediction"], "norm.name": "init_norm"},
-    )
+    aliased = {"aux.losses": ["repeatability", "prediction"], "norm.name": "init_norm"}
+    # the code profile's eps was 1e-5 (the final code's) until it became the published runs' 1e-9:
+    # with eps 1e-5 set by hand the pinned hash is unchanged
+    cfg = make_config(profile="code", budget="smoke", overrides={**aliased, "norm.eps": 1e-5})
     assert cfg.config_hash() == "6c2df7a2992d7a35a494cf47937f709d5456db9c0754f3f696022bd77113d262"
+    cfg = make_config(profile="code", budget="smoke", overrides=aliased)
+    assert cfg.config_hash() == "a067292abe7c18e6970f99dda5d176178d505b0d7387a848448a11cc8a03b1ee"
 
 
 def test_hash_is_sha256_of_canonical_json() -> None:

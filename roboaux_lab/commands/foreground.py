@@ -34,7 +34,9 @@ def run_in_foreground(
 
     check_run(spec, url, options)  # bad options, envs or store fail here, before any progress is drawn
 
-    n = len(spec.envs) * len(spec.arms) * len(spec.seeds)
+    from roboaux_lab.studies.expand import expand
+
+    n = len(expand(spec))  # arms that share a job (a normaliser that cannot act) count it once
     plural = "s" if options.workers > 1 else ""
     console.print(
         f"[bold]{spec.store_name}[/]: {n} jobs on {options.workers} worker{plural}; store {url}; "

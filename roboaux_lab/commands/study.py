@@ -1,7 +1,8 @@
 """``roboaux study``: list, show, plan, run, status and prune studies (thin commands).
 
 Every command takes a study name from ``studies/`` or a path to a study file, and the overrides
-``--env`` (repeatable or comma-separated), ``--seeds`` (0,1,2 or 0-4) and ``--budget``.
+``--env`` (repeatable or comma-separated), ``--seeds`` (0,1,2 or 0-4), ``--budget``, ``--profile``
+and ``--set key=value`` (repeatable: base overrides, parsed as ``roboaux train --set``).
 """
 
 from __future__ import annotations
@@ -13,7 +14,11 @@ import typer
 from rich.console import Console
 
 from roboaux_lab.commands.errors import clean_errors
-from roboaux_lab.studies.spec import StudySpec, load_study, study_files, with_overrides
+from roboaux_lab.commands.train import parse_sets
+from roboaux_lab.config import PROFILES
+from roboaux_lab.studies.overriding import with_overrides
+from roboaux_lab.studies.spec import StudySpec, load_study, study_files
+from roboaux_lab.studies.store_names import run_flags
 from roboaux_lab.studies.validate import parse_seed_text
 
 study_app = typer.Typer(
@@ -40,6 +45,16 @@ Env = Annotated[
 ]
 Seeds = Annotated[str | None, typer.Option(help="Seeds instead of the study's: 0,1,2 or 0-4.")]
 Budget = Annotated[str | None, typer.Option(help="smoke, quick or full instead of the study's budget.")]
+Profile = Annotated[
+    str | None,
+    typer.Option(help=f"Fidelity profile instead of the study's: {', '.join(PROFILES)} (docs/fidelity.md)."),
+]
+Sets = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set", help="A base config key=value for every arm (repeatable), as `roboaux train --set`."
+    ),
+]
 Db = Annotated[
     str | None,
     typer.Option("--db", help="Store URL or SQLite path (default $ROBOAUX_DB, then db/roboaux.sqlite)."),
@@ -59,11 +74,28 @@ def load(
     seeds: str | None = None,
     budget: str | None = None,
     studies_dir: Path | None = None,
+    profile: str | None = None,
+    sets: list[str] | None = None,
 ) -> StudySpec:
     """The study with the command line's overrides, validated."""
     spec = load_study(name, studies_dir or default_studies_dir())
     envs = [e.strip() for item in env for e in item.split(",") if e.strip()] if env else None
-    return with_overrides(spec, envs=envs, seeds=parse_seed_text(seeds) if seeds else None, budget=budget)
+    return with_overrides(
+        spec,
+        envs=envs,
+        seeds=parse_seed_text(seeds) if seeds else None,
+        budget=budget,
+        profile=profile,
+        sets=parse_sets(sets) if sets else None,
+    )
+
+
+def _again(verb: str, name: str, spec: StudySpec, budget: str | None) -> str:
+    """The command that addresses the same store study (e.g. ``roboaux study run NAME --budget B``)."""
+    flags = run_flags(spec.store_name)
+    if budget and "--budget" not in flags:  # --budget as typed, even the file's own
+        flags = f"--budget {budget} {flags}".strip()
+    return f"roboaux study {verb} {name}" + (f" {flags}" if flags else "")
 
 
 def _url(db: str | None) -> str:
@@ -102,6 +134,8 @@ def show(
     env: Env = None,
     seeds: Seeds = None,
     budget: Budget = None,
+    profile: Profile = None,
+    set_: Sets = None,
     workers: Workers = 2,
     pack: Pack = None,
     studies_dir: StudiesDir = None,
@@ -110,7 +144,7 @@ def show(
     from roboaux_lab.commands import study_output
     from roboaux_lab.studies import estimate, expand
 
-    spec = load(name, env, seeds, budget, studies_dir)
+    spec = load(name, env, seeds, budget, studies_dir, profile, set_)
     jobs = expand(spec)
     Console().print(study_output.show(spec, jobs, estimate(jobs, workers, _pack(jobs, workers, pack))))
 
@@ -122,6 +156,8 @@ def plan(
     env: Env = None,
     seeds: Seeds = None,
     budget: Budget = None,
+    profile: Profile = None,
+    set_: Sets = None,
     db: Db = None,
     workers: Workers = 2,
     pack: Pack = None,
@@ -134,7 +170,7 @@ def plan(
     from roboaux_lab.runner.jobs import job_views, runnable_packs
     from roboaux_lab.studies import estimate, expand
 
-    spec = load(name, env, seeds, budget, studies_dir)
+    spec = load(name, env, seeds, budget, studies_dir, profile, set_)
     jobs, url = expand(spec), _url(db)
     store = RunStore(url)
     views = job_views(store, jobs)
@@ -148,7 +184,7 @@ def plan(
             f"[yellow]note[/]: {', '.join(changed)} changed since the study last ran; the jobs of "
             "the old version stay in the store under this study"
         )
-    console.print(study_output.plan_table(views, retries))
+    console.print(study_output.plan_table(views, retries, [a.label for a in spec.arms]))
     cost = estimate(todo, workers, size) if todo else None
     console.print(study_output.plan_summary(views, retries, runnable_packs(views, size, retries), size, cost))
 
@@ -158,6 +194,8 @@ def plan(
 def run(
     name: Name,
     budget: Budget = None,
+    profile: Profile = None,
+    set_: Sets = None,
     workers: Workers = 2,
     pack: Pack = None,
     env: Env = None,
@@ -175,9 +213,10 @@ def run(
     from roboaux_lab.commands.foreground import run_in_foreground
     from roboaux_lab.runner import RunOptions
 
-    spec = load(name, env, seeds, budget, studies_dir)
+    spec = load(name, env, seeds, budget, studies_dir, profile, set_)
     options = RunOptions(workers=workers, pack=pack, runs_dir=runs_dir, max_retries=retries, prune=prune)
-    run_in_foreground(spec, _url(db), options, Console(), status_hint=f"roboaux study status {name}")
+    hint = _again("status", name, spec, budget)
+    run_in_foreground(spec, _url(db), options, Console(), status_hint=hint)
 
 
 @study_app.command()
@@ -187,6 +226,8 @@ def status(
     env: Env = None,
     seeds: Seeds = None,
     budget: Budget = None,
+    profile: Profile = None,
+    set_: Sets = None,
     db: Db = None,
     retries: Retries = 2,
     studies_dir: StudiesDir = None,
@@ -197,14 +238,14 @@ def status(
     from roboaux_lab.runner.jobs import job_views, running
     from roboaux_lab.studies import expand
 
-    spec, url = load(name, env, seeds, budget, studies_dir), _url(db)
+    spec, url = load(name, env, seeds, budget, studies_dir, profile, set_), _url(db)
     store = RunStore(url)
     views = job_views(store, expand(spec))
     try:
         run = running(store, views)
     except StoreNotFoundError:
         run = []
-    again = f"roboaux study run {name}" + (f" --budget {budget}" if budget else "")
+    again = _again("run", name, spec, budget)
     Console().print(study_output.status(spec.store_name, url, views, run, retries, again))
 
 
@@ -215,6 +256,8 @@ def prune_(
     env: Env = None,
     seeds: Seeds = None,
     budget: Budget = None,
+    profile: Profile = None,
+    set_: Sets = None,
     db: Db = None,
     runs_dir: RunsDir = Path("runner"),
     studies_dir: StudiesDir = None,
@@ -224,7 +267,7 @@ def prune_(
     from roboaux_lab.runner import job_views, prune_succeeded
     from roboaux_lab.studies import expand
 
-    spec = load(name, env, seeds, budget, studies_dir)
+    spec = load(name, env, seeds, budget, studies_dir, profile, set_)
     result = prune_succeeded(job_views(RunStore(_url(db)), expand(spec)), runs_dir)
     Console().print(
         f"pruned the replay of {result.jobs} succeeded jobs: {result.freed_bytes / 2**20:.1f} MiB freed"

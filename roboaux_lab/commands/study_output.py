@@ -17,7 +17,7 @@ from rich.text import Text
 from roboaux_lab.db import RunStore, StoreError
 from roboaux_lab.runner.jobs import PLAN_COLUMNS, JobView, RunningView, counts, eta_seconds, last_error
 from roboaux_lab.studies.cost import DEFAULT_RATE, RATES, Cost, format_duration, format_steps
-from roboaux_lab.studies.expand import JobSpec, cells
+from roboaux_lab.studies.expand import JobSpec, cells, expand
 from roboaux_lab.studies.spec import StudySpec
 
 
@@ -37,7 +37,7 @@ def list_table(rows: Sequence[tuple[Path, StudySpec | Exception]]) -> Renderable
         if isinstance(spec, Exception):
             lines.append(Text.assemble((path.stem.ljust(width), "bold"), (f"invalid: {spec}", "red")))
             continue
-        n = len(spec.envs) * len(spec.arms) * len(spec.seeds)
+        n = len(expand(spec))  # arms that share a job count once
         grid = f"{_n(len(spec.envs), 'env')} x {_n(len(spec.arms), 'arm')} x {_n(len(spec.seeds), 'seed')}"
         figures = ", ".join(spec.figures) or "no figure"
         lines.append(
@@ -81,12 +81,25 @@ def show(spec: StudySpec, jobs: Sequence[JobSpec], cost: Cost) -> RenderableType
         Text(f"envs: {', '.join(spec.envs)}"),
         Text(f"seeds: {', '.join(map(str, spec.seeds))}"),
     ]
+    lines += [Text(line) for line in shared_lines(jobs)]
     if spec.base:
         lines.append(Text("base: " + ", ".join(f"{k} = {_value(v)}" for k, v in spec.base.items())))
+    if spec.sets:
+        lines.append(Text("--set: " + ", ".join(f"{k} = {_value(v)}" for k, v in spec.sets.items())))
     arms = Table("arm", "overrides", box=None, header_style="bold", padding=(0, 2))
     for arm in spec.arms:
         arms.add_row(arm.label, ", ".join(f"{k} = {_value(v)}" for k, v in arm.overrides.items()) or "(none)")
     return Group(*lines, arms, Text(cost_line(cost)))
+
+
+def shared_lines(jobs: Sequence[JobSpec]) -> list[str]:
+    """One line per arm whose jobs are another arm's (a normaliser that cannot act is ``none``)."""
+    pairs = dict.fromkeys((j.arm, other) for j in jobs for other in j.also)
+    return [
+        f"arm {other!r} runs the jobs of {arm!r}: the same computation "
+        f"(its normaliser cannot act on it; see docs/studies.md)"
+        for arm, other in pairs
+    ]
 
 
 def changed_since_last_run(store: RunStore, spec: StudySpec) -> list[str]:
@@ -101,11 +114,11 @@ def changed_since_last_run(store: RunStore, spec: StudySpec) -> list[str]:
     return [f for f in ("profile", "base", "arms") if old.get(f) != new.get(f)]
 
 
-def plan_table(views: Sequence[JobView], max_retries: int) -> Table:
-    """One row per (env, arm) cell: jobs by plan state (columns that are all zero are left out) and
-    the seeds that would run."""
+def plan_table(views: Sequence[JobView], max_retries: int, arms: Sequence[str] = ()) -> Table:
+    """One row per (env, arm) cell, in ``arms`` order: jobs by plan state (columns that are all zero
+    are left out) and the seeds that would run. A job two arms share is in both rows."""
     by_hash = {v.job.hash: v for v in views}
-    groups = cells(v.job for v in views)
+    groups = cells((v.job for v in views), arms)
     states = {key: [by_hash[j.hash].plan_state(max_retries) for j in jobs] for key, jobs in groups.items()}
     shown = [c for c in PLAN_COLUMNS if c in ("new", "done") or any(c in st for st in states.values())]
     table = Table(box=None, header_style="bold")

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from roboaux_lab.config.schema import ConfigError, RunConfig
+from roboaux_lab.config.schema import ConfigError, NormConfig, RunConfig
 from roboaux_lab.names import AUX_LOSS_NAMES, NORMALISER_NAMES, UnknownNameError
 
 
 def canonical_names(cfg: RunConfig) -> RunConfig:
-    """Aliases to canonical names (``roboaux_lab.names``), losses sorted: one job, one hash."""
+    """Aliases to canonical names (``roboaux_lab.names``), losses sorted, and a normaliser that
+    cannot act replaced by ``none``: one computation, one job, one hash."""
     try:
         names = {AUX_LOSS_NAMES.canonical(n) for n in cfg.aux.losses}
         weights = {AUX_LOSS_NAMES.canonical(k): v for k, v in cfg.aux.weights.items()}
@@ -19,9 +20,37 @@ def canonical_names(cfg: RunConfig) -> RunConfig:
     if len(names) != len(cfg.aux.losses):
         raise ConfigError(f"config key 'aux.losses' names a loss twice: {list(cfg.aux.losses)}")
     ordered = tuple(sorted(names))
-    return replace(
+    cfg = replace(
         cfg, aux=replace(cfg.aux, losses=ordered, weights=weights), norm=replace(cfg.norm, name=norm)
     )
+    return _idle_normaliser_as_none(cfg)
+
+
+def _idle_normaliser_as_none(cfg: RunConfig) -> RunConfig:
+    """A normaliser that cannot act on this config is ``none``: one computation, one job.
+
+    Only exact no-ops (tests/train/test_noop_normalisers.py trains each pair and compares the
+    curves bit for bit):
+
+    - ``initial`` without aux losses: its constants divide aux terms only and it leaves the
+      actor and critic losses raw; the one difference was its calibration batch, drawn even with
+      nothing to calibrate, which shifted the random stream (figure 8's "initial, no aux").
+    - ``continuous`` with ``norm.main_losses = false`` and no aux losses: it normalises aux
+      terms only. ``main_losses`` goes back to its default, which ``none`` never reads, so the
+      job is the one every ``none`` arm has.
+
+    ``clip`` always acts (on the actor and critic gradients too), and so does ``continuous``
+    with its main losses on. Every other field stays as it is: a ``none`` job under the ``code``
+    profile keeps that profile's eps and switches, so it is that profile's ``none`` job.
+    """
+    n = cfg.norm
+    if cfg.aux.losses or n.name not in ("initial", "continuous"):
+        return cfg
+    if n.name == "initial":
+        return replace(cfg, norm=replace(n, name="none"))
+    if not n.main_losses:
+        return replace(cfg, norm=replace(n, name="none", main_losses=NormConfig().main_losses))
+    return cfg
 
 
 def check_values(cfg: RunConfig) -> None:

@@ -31,6 +31,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "fidelity.adam_tf_epsilon": True,
         "ddpg.tau": 0.01,
         "ddpg.noise_adapt_interval": 1,
+        "norm.eps": 1e-9,  # the published runs; the final released code's 1e-5 is the default
     },
 }
 

@@ -38,7 +38,8 @@ def prepare_study(store: RunStore, spec: StudySpec) -> list[JobSpec]:
     """Expand the study and record its jobs (idempotent), in expansion order."""
     jobs = expand(spec)
     store.ensure_study(spec.store_name, spec.to_json())
-    store.add_jobs([j.config for j in jobs], spec.store_name, [j.arm for j in jobs])
+    links = [(j.config, arm) for j in jobs for arm in j.arms]  # a job two arms share: both cells
+    store.add_jobs([c for c, _ in links], spec.store_name, [arm for _, arm in links])
     return jobs
 
 

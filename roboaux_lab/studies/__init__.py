@@ -9,6 +9,7 @@ from __future__ import annotations
 from roboaux_lab.studies.cost import Cost, estimate
 from roboaux_lab.studies.errors import StudyError
 from roboaux_lab.studies.expand import JobSpec, cells, expand
+from roboaux_lab.studies.overriding import with_overrides
 from roboaux_lab.studies.spec import (
     Arm,
     StudySpec,
@@ -16,14 +17,15 @@ from roboaux_lab.studies.spec import (
     parse_study,
     resolve_study,
     study_files,
-    with_overrides,
 )
+from roboaux_lab.studies.store_names import StoreName, parse_store_name, run_flags
 from roboaux_lab.studies.validate import parse_seed_text
 
 __all__ = [
     "Arm",
     "Cost",
     "JobSpec",
+    "StoreName",
     "StudyError",
     "StudySpec",
     "cells",
@@ -31,8 +33,10 @@ __all__ = [
     "expand",
     "load_study",
     "parse_seed_text",
+    "parse_store_name",
     "parse_study",
     "resolve_study",
+    "run_flags",
     "study_files",
     "with_overrides",
 ]

@@ -3,12 +3,16 @@
 Order: env-major, then arm (file order), then seed (file order). The i-th job of a study is the
 same on every call and every machine, and the store keeps this order as the study's run order
 (``study_jobs.position``): the runner claims jobs in it.
+
+Two arms may resolve to one config (an arm asking for a normaliser that cannot act runs the
+``none`` job): that job is listed once, where its first arm puts it, and carries the other arm's
+label in :attr:`JobSpec.also`, so the store links it to both and each arm's cell is filled.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-from dataclasses import dataclass
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
 
 from roboaux_lab.config import RunConfig, make_config
 from roboaux_lab.studies.spec import StudySpec
@@ -27,6 +31,13 @@ class JobSpec:
     """The config hash: the job's identity in the store (shared by every study that asks for it)."""
     pack_key: str
     """The hash of the config without its seed: jobs with equal keys can train as one pack."""
+    also: tuple[str, ...] = ()
+    """Labels of later arms that resolve to this same job (e.g. "initial, no aux")."""
+
+    @property
+    def arms(self) -> tuple[str, ...]:
+        """Every arm label this job fills, its own first."""
+        return (self.arm, *self.also)
 
     @property
     def label(self) -> str:
@@ -40,31 +51,38 @@ class JobSpec:
 
 
 def expand(spec: StudySpec) -> list[JobSpec]:
-    """Every job of the study, env-major, then arm, then seed."""
+    """Every job of the study, env-major, then arm, then seed; each config once."""
     jobs: list[JobSpec] = []
+    where: dict[str, int] = {}
     for env in spec.envs:
         for arm in spec.arms:
             for seed in spec.seeds:
                 cfg = make_config(
                     profile=spec.profile, budget=spec.budget, overrides=spec.overrides(arm, env, seed)
                 )
+                h = cfg.config_hash()
+                if h in where:  # another arm's job (validated as a no-op normaliser at load)
+                    first = jobs[where[h]]
+                    jobs[where[h]] = replace(first, also=(*first.also, arm.label))
+                    continue
+                where[h] = len(jobs)
                 jobs.append(
-                    JobSpec(
-                        len(jobs),
-                        env,
-                        arm.label,
-                        seed,
-                        cfg,
-                        cfg.config_hash(),
-                        cfg.without_seed().config_hash(),
-                    )
+                    JobSpec(len(jobs), env, arm.label, seed, cfg, h, cfg.without_seed().config_hash())
                 )
     return jobs
 
 
-def cells(jobs: Iterable[JobSpec]) -> dict[tuple[str, str], list[JobSpec]]:
-    """Jobs grouped by (env, arm), in expansion order: the cells of ``study plan``."""
+def cells(jobs: Iterable[JobSpec], arms: Sequence[str] = ()) -> dict[tuple[str, str], list[JobSpec]]:
+    """Jobs grouped by (env, arm), in expansion order: the cells of ``study plan``. A job shared by
+    two arms is in both cells; ``arms`` (the study's labels in file order) orders the cells of an
+    env as the file does, else they come in the order their first job does."""
     out: dict[tuple[str, str], list[JobSpec]] = {}
     for job in jobs:
-        out.setdefault((job.env, job.arm), []).append(job)
-    return out
+        for arm in job.arms:
+            out.setdefault((job.env, arm), []).append(job)
+    if not arms:
+        return out
+    envs = list(dict.fromkeys(env for env, _ in out))
+    rank = {a: i for i, a in enumerate(arms)}
+    order = sorted(out, key=lambda k: (envs.index(k[0]), rank.get(k[1], len(rank))))
+    return {k: out[k] for k in order}

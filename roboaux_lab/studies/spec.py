@@ -10,7 +10,7 @@ required::
     envs = ["Ant-v5", "HalfCheetah-v5"]
     seeds = [0, 1, 2]
     budget = "full"              # full | quick | smoke (roboaux_lab.config.BUDGETS); default full
-    profile = "thesis"           # thesis | code (roboaux_lab.config.PROFILES); default thesis
+    profile = "thesis"           # thesis, code, ... (roboaux_lab.config.PROFILES); default thesis
 
     [base]                       # config overrides applied to every arm (dotted keys)
     "loop.eval_every" = 10
@@ -38,13 +38,15 @@ from __future__ import annotations
 
 import json
 import tomllib
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from roboaux_lab.config import BUDGETS, PROFILES, ConfigError, make_config
+from roboaux_lab.config import BUDGETS, PROFILES, ConfigError, NormConfig, make_config
+from roboaux_lab.names import NORMALISER_NAMES
 from roboaux_lab.studies.errors import StudyError
+from roboaux_lab.studies.store_names import StoreName, set_text
 from roboaux_lab.studies.validate import (
     choice_field,
     figures_field,
@@ -83,20 +85,33 @@ class StudySpec:
     arms: tuple[Arm, ...]
     declared_budget: str
     """The file's budget; a command-line ``--budget`` changes :attr:`budget` only."""
+    declared_profile: str | None = None
+    """The file's profile (None: :attr:`profile`); ``--profile`` changes :attr:`profile` only."""
+    sets: Mapping[str, Any] = field(default_factory=dict)
+    """Command-line ``--set`` overrides of the base (flat dotted keys no arm sets)."""
 
     @property
     def store_name(self) -> str:
-        """The study's name in the run store: ``NAME``, or ``NAME@BUDGET`` for another budget than
-        the file's, so that a smoke test never mixes with the real runs."""
-        return self.name if self.budget == self.declared_budget else f"{self.name}@{self.budget}"
+        """The study's name in the run store: ``NAME`` as the file declares it, with ``@BUDGET``,
+        ``+PROFILE`` and ``[key=value,...]`` for each change on the command line, so that a smoke
+        test, another profile or another base never mixes with the real runs
+        (:mod:`roboaux_lab.studies.store_names`)."""
+        return str(
+            StoreName(
+                self.name,
+                self.budget if self.budget != self.declared_budget else None,
+                self.profile if self.profile != (self.declared_profile or self.profile) else None,
+                set_text(self.sets),
+            )
+        )
 
     def overrides(self, arm: Arm, env: str, seed: int) -> dict[str, Any]:
-        """The make_config overrides of one job: base, then the arm's, then env and seed."""
-        return {**self.base, **arm.overrides, "env.id": env, "seed": seed}
+        """The make_config overrides of one job: base and ``--set``, the arm's, then env and seed."""
+        return {**self.base, **self.sets, **arm.overrides, "env.id": env, "seed": seed}
 
     def to_json(self) -> str:
         """The spec as canonical JSON (stored with the study in the run store)."""
-        data = {
+        data: dict[str, Any] = {
             "name": self.name,
             "source": self.source,
             "description": self.description,
@@ -109,6 +124,10 @@ class StudySpec:
             "base": dict(self.base),
             "arms": [{"label": a.label, "overrides": dict(a.overrides)} for a in self.arms],
         }
+        if self.declared_profile not in (None, self.profile):  # absent when as declared, as before
+            data["declared_profile"] = self.declared_profile
+        if self.sets:
+            data["sets"] = dict(self.sets)
         return json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
 
 
@@ -183,6 +202,7 @@ def parse_study(data: Mapping[str, Any], *, source: str, stem: str | None = None
             raise StudyError(f"{source}: missing field {key!r}")
     name = name_field(data.get("name", stem), source, stem)
     budget = choice_field(data.get("budget", "full"), BUDGETS, f"{source}: budget", "budget")
+    profile = choice_field(data.get("profile", "thesis"), PROFILES, f"{source}: profile", "profile")
     spec = StudySpec(
         name=name,
         source=source,
@@ -191,36 +211,14 @@ def parse_study(data: Mapping[str, Any], *, source: str, stem: str | None = None
         envs=parse_envs(data["envs"], f"{source}: envs"),
         seeds=parse_seeds(data["seeds"], f"{source}: seeds"),
         budget=budget,
-        profile=choice_field(data.get("profile", "thesis"), PROFILES, f"{source}: profile", "profile"),
+        profile=profile,
         base=overrides_field(data.get("base", {}), f"{source}: base"),
         arms=_arms(data["arms"], source),
         declared_budget=budget,
+        declared_profile=profile,
     )
     check_arms(spec, source)
     return spec
-
-
-def with_overrides(
-    spec: StudySpec,
-    *,
-    envs: Sequence[str] | None = None,
-    seeds: Sequence[int] | None = None,
-    budget: str | None = None,
-) -> StudySpec:
-    """The study with envs, seeds or budget replaced from the command line, validated again.
-
-    Raises:
-        StudyError: An unknown env or budget, a bad seed list, or an arm the new budget breaks.
-    """
-    out = replace(
-        spec,
-        envs=parse_envs(list(envs), "--env") if envs is not None else spec.envs,
-        seeds=parse_seeds(list(seeds), "--seeds") if seeds is not None else spec.seeds,
-        budget=choice_field(budget, BUDGETS, "--budget", "budget") if budget is not None else spec.budget,
-    )
-    if out.budget != spec.budget:
-        check_arms(out, f"{spec.source} with --budget {out.budget}")
-    return out
 
 
 def _arms(value: Any, source: str) -> tuple[Arm, ...]:
@@ -250,10 +248,14 @@ def _arms(value: Any, source: str) -> tuple[Arm, ...]:
 
 
 def check_arms(spec: StudySpec, where: str) -> None:
-    """Resolve base and every arm with make_config; two arms may not give the same jobs."""
+    """Resolve base and every arm with make_config; two arms may give the same jobs only where one
+    asks for a normaliser that cannot act on its config (it runs the ``none`` job: see
+    :func:`roboaux_lab.config.canonical_names`)."""
     env, seed = spec.envs[0], spec.seeds[0]
     try:
-        make_config(profile=spec.profile, budget=spec.budget, overrides={**spec.base, "env.id": env})
+        make_config(
+            profile=spec.profile, budget=spec.budget, overrides={**spec.base, **spec.sets, "env.id": env}
+        )
     except ConfigError as e:
         raise StudyError(f"{where}: base: {e}") from None
     seen: dict[str, int] = {}
@@ -267,8 +269,19 @@ def check_arms(spec: StudySpec, where: str) -> None:
         key = cfg.config_hash()
         if key in seen:
             j = seen[key]
+            asked = {asked_normaliser(spec, a) for a in (arm, spec.arms[j])}
+            if cfg.norm.name == "none" and len(asked) == 2:
+                continue  # e.g. "initial, no aux" is the job of "none, no aux": one job, two cells
             raise StudyError(
                 f"{where}: arms[{i}] ({arm.label!r}) gives the same jobs as arms[{j}] "
                 f"({spec.arms[j].label!r}); give each arm different overrides"
             )
         seen[key] = i
+
+
+def asked_normaliser(spec: StudySpec, arm: Arm) -> str:
+    """The normaliser an arm asks for (its overrides, the base, else the profile's default), before
+    a normaliser that cannot act becomes ``none``."""
+    overrides = spec.overrides(arm, spec.envs[0], spec.seeds[0])
+    default = PROFILES[spec.profile].get("norm.name", NormConfig().name)
+    return NORMALISER_NAMES.resolve(str(overrides.get("norm.name", default)))

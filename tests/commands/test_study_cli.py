@@ -24,7 +24,7 @@ def test_list_shows_every_study_with_its_figure_and_size() -> None:
     assert "individual-losses  figure5: 72 jobs (4 envs x 6 arms x 3 seeds), budget full" in out
     assert "joint-losses       figure6, figure7: 24 jobs" in out
     assert "actor-critic       figure4: 4 jobs (1 env x 4 arms x 1 seed)" in out
-    assert "normalisers        figure8: 8 jobs" in out
+    assert "normalisers        figure8: 7 jobs" in out  # "initial, no aux" runs "none, no aux"
 
 
 def test_list_marks_a_broken_file_instead_of_failing(tmp_path: Path) -> None:

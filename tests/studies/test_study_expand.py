@@ -10,7 +10,7 @@ from study_helpers import REPO_STUDIES, THESIS_STUDIES
 from roboaux_lab.agent.envs import THESIS_ENVS
 from roboaux_lab.studies import JobSpec, cells, estimate, expand, load_study, with_overrides
 
-COUNTS = {"actor-critic": 4, "individual-losses": 72, "joint-losses": 24, "normalisers": 8}
+COUNTS = {"actor-critic": 4, "individual-losses": 72, "joint-losses": 24, "normalisers": 7}
 FIGURES = {
     "actor-critic": ("figure4",),
     "individual-losses": ("figure5",),
@@ -34,7 +34,9 @@ def test_thesis_studies_load_with_the_thesis_budget_and_their_figure(name: str) 
     assert spec.figures == FIGURES[name]
     assert spec.store_name == name
     jobs = expand(spec)
-    assert len(jobs) == COUNTS[name] == len(spec.envs) * len(spec.arms) * len(spec.seeds)
+    assert len(jobs) == COUNTS[name]
+    # every cell has a job; normalisers' "initial, no aux" runs "none, no aux"'s (one computation)
+    assert sum(len(j.arms) for j in jobs) == len(spec.envs) * len(spec.arms) * len(spec.seeds)
     assert len({j.hash for j in jobs}) == len(jobs)
     assert all(j.config.loop.epochs == 500 and j.config.budget == "full" for j in jobs)
     if any(not a.overrides.get("aux.losses") for a in spec.arms) and name != "normalisers":
