@@ -51,7 +51,7 @@ class AuxLoss(Protocol):
     needs: ClassVar[frozenset[str]]
     """Which of z1, zk, zk1 the loss reads (z0 always exists)."""
     trains_representation: ClassVar[bool]
-    """False for predict: in the released code its gradient never reached g (spec 7.3)."""
+    """False for predict: in the released code its gradient never reached g (docs/fidelity.md)."""
 
     def __call__(self, x: AuxBatch, lam: float) -> Tensor: ...
 

@@ -1,4 +1,4 @@
-"""The robotic auxiliary losses as pure functions (Chericì 2018, spec section 2).
+"""The robotic auxiliary losses as pure functions (Chericì 2018, thesis section 4.1; docs/fidelity.md).
 
 Shapes are batch first: z (..., B, D), a (..., B, A), r (..., B) or (..., B, 1). Any leading axes
 (the trainer's member axis) are kept: a loss on (B, D) inputs is a 0-d tensor, on (S, B, D)

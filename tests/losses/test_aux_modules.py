@@ -275,6 +275,6 @@ def test_trains_representation_and_heads() -> None:
     shape = HeadShape(z_dim=2, act_dim=1, obs_dim=2, width=4, layer_norm=True)
     for name in AUX_LOSSES.names():
         cls = AUX_LOSSES.get(name)
-        # predict trains only its head (spec section 2), every robotic prior trains g, no head
+        # predict trains only its head (thesis section 4.1), every robotic prior trains g, no head
         assert cls.trains_representation is (name != "predict"), name
         assert (cls().init_head(shape, gens) is None) is (name != "predict"), name

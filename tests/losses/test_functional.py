@@ -1,4 +1,4 @@
-"""The aux loss formulas against hand-computed values (spec section 2, house style 9.8).
+"""The aux loss formulas against hand-computed values (thesis section 4.1; house style 9.8).
 
 Notation: m(x) = sum_i x_i^2 / dim(x) (the *mean* of squares), sim(x) = exp(-lam m(x)), lam = 10.
 Every tensor is float64 and tiny, so each expected value is written out by hand in a comment.

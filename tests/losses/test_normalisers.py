@@ -1,4 +1,4 @@
-"""The four loss normalisers (spec section 3) and combine_aux, against hand-computed values."""
+"""The four loss normalisers (thesis chapter 6) and combine_aux, against hand-computed values."""
 
 from __future__ import annotations
 
