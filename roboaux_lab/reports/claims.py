@@ -6,16 +6,12 @@ stratified percentile-bootstrap CI (:func:`~roboaux_lab.reports.stats.difference
 two arms' seeds resampled independently, within the claim's one env), P(arm > baseline) with its
 CI, and a verdict. With ``m = MARGIN · |mean of the baseline|`` and the CI ``[lo, hi]``:
 
-========== ============================= ============================== ============
-direction  supported                     contradicted                   else
-========== ============================= ============================== ============
-helps,     lo > 0                        hi < 0                         inconclusive
-better-than
-hurts      hi < 0                        lo > 0                         inconclusive
-no effect  −m ≤ lo and hi ≤ m            lo > m or hi < −m              inconclusive
-no gain    hi ≤ m                        lo > m                         inconclusive
-changes    lo > m or hi < −m             −m ≤ lo and hi ≤ m             inconclusive
-========== ============================= ============================== ============
+- helps, better-than: supported when lo > 0, contradicted when hi < 0;
+- hurts: supported when hi < 0, contradicted when lo > 0;
+- no effect: supported when −m ≤ lo and hi ≤ m, contradicted when lo > m or hi < −m;
+- no gain: supported when hi ≤ m, contradicted when lo > m;
+- changes: supported when lo > m or hi < −m, contradicted when −m ≤ lo and hi ≤ m;
+- anything else: inconclusive.
 
 A claim whose arm or baseline has fewer than ``MIN_RUNS`` runs with a final score is inconclusive
 whatever its CI (one run has no spread: its bootstrap CI is a point); one with none is missing.
@@ -202,7 +198,8 @@ def check_claims(
         cells = dict.fromkeys((c.env, a) for c in mine for a in (c.arm, c.baseline) if c.env and a)
         missing += [gap for env, label in cells if (gap := cell_gap(data, env, label))]
     if all(d.store_name is None for d in studies.values()):
-        first = studies[claims[0].study].hint()
+        most = max(studies, key=lambda n: sum(c.study == n and c.scored for c in claims))
+        first = studies[most].hint()
         raise loading.NothingToDraw(
             f"the store at {where} holds no runs of the claims' studies; run {first}", missing
         )

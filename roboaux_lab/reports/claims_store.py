@@ -1,9 +1,8 @@
 """The runs behind the claims: one study's runs of one profile and budget, and each job's final score.
 
-Runs are matched to a claim's arm by the label the study file gave it (stored with the job); a
-store made with other labels falls back to the role each run's stored config gives
-(:mod:`~roboaux_lab.reports.roles`), compared with the role of the arm's overrides in the stored
-study spec.
+Runs are matched to a claim's arm by the label the study file gave it (stored with the job); in a
+store made with other labels, by the label each run's stored config gives (:data:`ROLES`, from
+:mod:`~roboaux_lab.reports.roles`), as the figures do.
 """
 
 from __future__ import annotations
@@ -28,13 +27,20 @@ def _norm_role(row: pd.Series) -> str:
     return f"{roles.norm_name(row)}, {roles.role_losses(row)}"
 
 
+def _apply_role(row: pd.Series) -> str:
+    losses = roles.role_losses(row)
+    apply_to = row.get("aux.apply_to")
+    return apply_to if losses == "caus" and isinstance(apply_to, str) else roles.role_apply(row)
+
+
 ROLES: dict[str, Callable[[pd.Series], str]] = {
     "individual-losses": roles.role_losses,
     "joint-losses": roles.role_losses,
-    "actor-critic": roles.role_apply,
+    "actor-critic": _apply_role,
     "normalisers": _norm_role,
 }
-"""Each claims study's role of a run, from its stored config (as its figure labels it)."""
+"""Each claims study's arm label of a run, from its stored config: the study file's label
+("tc", "both", "clip, caus"), as the tests check for every arm of the files."""
 
 
 @dataclass(frozen=True)
@@ -51,8 +57,6 @@ class StudyRuns:
     runs: pd.DataFrame = field(default_factory=pd.DataFrame)
     scores: pd.Series = field(default_factory=lambda: pd.Series(dtype=float))
     """Job hash -> final score (succeeded runs whose key holds a number; NaN if it diverged)."""
-    arms: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
-    """Arm label -> its config overrides (base, then the arm's), from the stored study spec."""
     seeds: int | None = None
     """How many seeds the stored study spec asks for (None: no spec stored)."""
     other_profiles: Mapping[str, int] = field(default_factory=dict)
@@ -116,16 +120,10 @@ def study_runs(
     names = runs["study"].astype(str).value_counts().sort_index()
     name = str(names.idxmax())
     spec = _spec(db, name)
-    base: dict[str, Any] = spec["base"] if isinstance(spec.get("base"), dict) else {}
-    arms = {
-        str(a["label"]): {**base, **(a.get("overrides") or {})}
-        for a in spec.get("arms", [])
-        if isinstance(a, dict) and "label" in a
-    }
     seeds = len(spec["seeds"]) if isinstance(spec.get("seeds"), list) else None
     scores = pd.concat([final_scores(study=n, key=roles.DEFAULT_KEY, last=last, db=db) for n in names.index])
     scores = scores[scores["job"].isin(runs["job"])].drop_duplicates("job").set_index("job")["score"]
-    return StudyRuns(study, name, chosen, read, runs, scores.astype(float), arms, seeds, others)
+    return StudyRuns(study, name, chosen, read, runs, scores.astype(float), seeds, others)
 
 
 def arm_runs(data: StudyRuns, env: str, label: str) -> pd.DataFrame:
@@ -136,10 +134,9 @@ def arm_runs(data: StudyRuns, env: str, label: str) -> pd.DataFrame:
     if (data.runs["arm"] == label).any():
         return runs[runs["arm"] == label].drop_duplicates("job")
     role = ROLES.get(data.study)
-    if role is None or label not in data.arms or runs.empty:
+    if role is None or runs.empty:
         return runs.iloc[:0]
-    want = role(pd.Series({"arm": label, **data.arms[label]}, dtype=object))
-    return runs[[role(r) == want for _, r in runs.iterrows()]].drop_duplicates("job")
+    return runs[[role(r) == label for _, r in runs.iterrows()]].drop_duplicates("job")
 
 
 def scored(data: StudyRuns, runs: pd.DataFrame) -> np.ndarray:

@@ -16,6 +16,7 @@ from typing import Any
 import pandas as pd
 
 from roboaux_lab.reports import loading, make, roles
+from roboaux_lab.reports.claims_report import claims_report
 from roboaux_lab.reports.errors import ReportError
 from roboaux_lab.reports.tables import markdown
 
@@ -125,6 +126,7 @@ def report_all(
             name,
             partial(make.score_stats, study=s, db=db, key=key, reps=reps, seed=seed, out=out, name=name),
         )
+    _try(report, "claims", partial(claims_report, db=db, reps=reps, seed=seed, out=out))
     report.index = write_index(report, out=out, db=db, key=key, band=band)
     return report
 
@@ -176,8 +178,11 @@ def write_index(report: Report, *, out: Path, db: str | None, key: str, band: st
                 body.strip() + "\n",
                 f"Files: {', '.join(p.name for p in res.paths)}\n",
             ]
+        if res.name == "claims" and len(res.paths) == 2:  # its own file: figure headings of its own
+            md, csv = (p.name for p in res.paths)
+            lines += ["## The thesis' claims, checked\n", f"{res.detail}: [{md}]({md}) · also: {csv}\n"]
     for name, why in report.skipped.items():
-        if name == "table1" or name.startswith("stats"):
+        if name in ("table1", "claims") or name.startswith("stats"):
             lines += [f"## {name}\n", "**Not made:** " + why[0] + "\n"]
     attempts = [a for r in report.store_results for a in r.runs]
     if attempts:

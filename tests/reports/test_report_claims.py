@@ -6,15 +6,13 @@ that clearly hurts a "helps" claim, overlapping noise, a study that is missing, 
 
 from __future__ import annotations
 
-import json
-import os
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from report_helpers import EPOCHS, KEY, cfg
+from claims_helpers import build_known, rest, store_study
+from report_helpers import cfg
 
 from roboaux_lab.db import RunStore, init_db
 from roboaux_lab.reports import claims, claims_report, claims_store, roles
@@ -24,79 +22,11 @@ from roboaux_lab.reports.loading import NothingToDraw
 from roboaux_lab.studies import load_study
 
 STUDIES = Path(__file__).resolve().parents[2] / "studies"
-IL = {
-    "no aux": [],
-    "tc": ["tc"],
-    "prop": ["prop"],
-    "caus": ["caus"],
-    "repeat": ["repeat"],
-    "predict": ["predict"],
-}
-Score = Callable[[str, str, int], float | None]
-
-
-def store_study(
-    url: str,
-    study: str,
-    arms: dict[str, dict[str, object]],
-    envs: list[str],
-    score: Score,
-    *,
-    seeds: tuple[int, ...] = (0, 1, 2),
-    labels: Callable[[str], str] = lambda a: a,
-    failed: Callable[[str, str, int], bool] = lambda a, e, s: False,
-) -> None:
-    """Store ``study@smoke``: every (env, arm, seed) whose ``score`` is not None, a constant return
-    per epoch, with a spec holding the file labels (the jobs may carry other ``labels``)."""
-    name = f"{study}@smoke"
-    spec = {
-        "name": study,
-        "seeds": list(seeds),
-        "arms": [{"label": a, "overrides": o} for a, o in arms.items()],
-    }
-    with RunStore(url) as store:
-        store.ensure_study(name, json.dumps(spec))
-        cells = [(e, a, s) for e in envs for a in arms for s in seeds if score(a, e, s) is not None]
-        cfgs = [cfg(e, list(arms[a].get("aux.losses", [])), s, **_rest(arms[a])) for e, a, s in cells]
-        store.add_jobs(cfgs, name, [labels(a) for _, a, _ in cells])
-        by_hash = {c.config_hash(): cell for c, cell in zip(cfgs, cells, strict=True)}
-        while jobs := store.claim_next(name, "w", os.getpid(), "host", pack_max=1):
-            (job,) = jobs
-            env, arm, seed = by_hash[job.job_hash]
-            for epoch in range(1, EPOCHS + 1):
-                store.log_epoch(job.attempt_id, epoch, {KEY: float(score(arm, env, seed) or 0.0)})
-            store.finish_attempt(job.attempt_id, "failed" if failed(arm, env, seed) else "succeeded")
-
-
-def _rest(overrides: dict[str, object]) -> dict[str, object]:
-    return {k: v for k, v in overrides.items() if k != "aux.losses"}
-
-
-def individual(arm: str, env: str, seed: int) -> float | None:
-    """Ant: prop clearly helps (+100), predict is no aux to 0.1%; HalfCheetah: caus clearly hurts
-    (its claim is helps); Humanoid: caus overlaps no aux; HumanoidStandup: only no aux is stored."""
-    noise = (0.0, 1.0, 2.0)[seed]
-    base = {"Ant-v5": 1000.0, "HalfCheetah-v5": 500.0, "Humanoid-v5": 300.0, "HumanoidStandup-v5": 9e4}[env]
-    if env == "HumanoidStandup-v5":
-        return base + noise if arm == "no aux" else None
-    if env == "Humanoid-v5" and arm == "caus":
-        return base + (-20.0, 0.0, 20.0)[seed]
-    shift = {("Ant-v5", "prop"): 100.0, ("HalfCheetah-v5", "caus"): -100.0}.get((env, arm), 0.0)
-    return base + shift + (noise * 0.5 if arm == "predict" else 10 * noise)
 
 
 @pytest.fixture(scope="module")
 def known(tmp_path_factory: pytest.TempPathFactory) -> str:
-    url = init_db(f"sqlite:///{tmp_path_factory.mktemp('claims') / 'store.sqlite'}")
-    store_study(
-        url,
-        "individual-losses",
-        {a: {"aux.losses": ls} for a, ls in IL.items()},
-        list(roles.THESIS_ENVS),
-        individual,
-        failed=lambda a, e, s: (a, e, s) == ("tc", "Ant-v5", 2),
-    )
-    return url
+    return build_known(init_db(f"sqlite:///{tmp_path_factory.mktemp('claims') / 'store.sqlite'}"))
 
 
 def row(table, claim_id: str) -> dict[str, object]:
@@ -120,9 +50,9 @@ def test_every_claim_names_an_arm_and_env_of_its_study_file() -> None:
     assert len({c.id for c in CLAIMS}) == len(CLAIMS)
     for spec in specs.values():  # hints leave out --profile / --budget for these
         assert (spec.profile, spec.budget) == (claims_store.DEFAULT_PROFILE, claims_store.FILE_BUDGET)
-        role = claims_store.ROLES[spec.name]  # the label fallback needs each arm's role distinct
-        got = [role(pd.Series({"arm": a.label, **a.overrides}, dtype=object)) for a in spec.arms]
-        assert len(set(got)) == len(got), got
+        role = claims_store.ROLES[spec.name]  # a run's label from its config: the file's label
+        for arm in spec.arms:
+            assert role(pd.Series({"arm": "?", **spec.base, **arm.overrides}, dtype=object)) == arm.label
 
 
 REVIEW = [  # /work/shared/spec/review-2026-12.md, "The thesis' claims", figures 4-8
@@ -292,7 +222,7 @@ def test_one_seed_gives_no_verdict_and_profiles_are_not_mixed(tmp_path: Path) ->
     code = {k: {**v, "fidelity.profile": "code"} for k, v in arms.items()}
     with RunStore(url) as store:  # the same study under the code profile: other jobs, never averaged in
         cfgs = [
-            cfg("Humanoid-v5", list(o["aux.losses"]), s, **_rest(o)) for o in code.values() for s in (0, 1, 2)
+            cfg("Humanoid-v5", list(o["aux.losses"]), s, **rest(o)) for o in code.values() for s in (0, 1, 2)
         ]
         store.add_jobs(cfgs, "normalisers@smoke+code", [a for a in code for _ in range(3)])
     res = claims.check_claims(db=url, reps=500)
@@ -339,3 +269,21 @@ def test_report_files_are_reproducible(known: str, tmp_path: Path) -> None:
     first = (tmp_path / "claims.csv").read_text()
     claims_report.claims_report(db=known, budget="smoke", reps=500, out=tmp_path)
     assert (tmp_path / "claims.csv").read_text() == first
+
+
+def test_report_all_writes_the_claims_and_indexes_them(
+    known: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from roboaux_lab.reports import index, make
+
+    monkeypatch.setattr(make, "renders", lambda **kw: make.Result("figure3"))  # no MuJoCo needed here
+    report = index.report_all(db=known, out=tmp_path, reps=200)
+    assert "claims" in {r.name for r in report.results} and (tmp_path / "claims.md").exists()
+    text = (tmp_path / "index.md").read_text()
+    assert "## The thesis' claims, checked\n" in text and "[claims.md](claims.md) · also: claims.csv" in text
+    assert (
+        "- actor-critic: no runs in the store (5 claims, figure4); run roboaux study run actor-critic" in text
+    )
+    empty = init_db(f"sqlite:///{tmp_path / 'empty.sqlite'}")
+    report = index.report_all(db=empty, out=tmp_path / "empty", reps=200)
+    assert "claims" in report.skipped and "## claims\n" in (tmp_path / "empty" / "index.md").read_text()
