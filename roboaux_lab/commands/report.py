@@ -47,6 +47,10 @@ OutOpt = Annotated[Path, typer.Option("--out", help="Output folder.")]
 EnvOpt = Annotated[
     str | None, typer.Option("--env", help="Env whose spaces size the input and output layers.")
 ]
+ProfileOpt = Annotated[
+    str | None,
+    typer.Option("--profile", help="Draw the runs of this fidelity profile (default: the study's own)."),
+]
 
 
 def _reported(fn: F) -> F:
@@ -85,12 +89,22 @@ def _curve(
     fmt: list[str] | None,
     out: Path,
     seeds: list[int] | None = None,
+    profile: str | None = None,
 ) -> None:
     from roboaux_lab.reports import make
 
+    formats = fmt or ["png"]
     _show(
         make.curve_figure(
-            name, study=study, db=db, key=key, band=band, formats=fmt or ["png"], out=out, seeds=seeds
+            name,
+            study=study,
+            db=db,
+            key=key,
+            band=band,
+            formats=formats,
+            out=out,
+            seeds=seeds,
+            profile=profile,
         )
     )
 
@@ -153,9 +167,10 @@ def figure4(
     band: BandOpt = "t68",
     format: FormatOpt = None,
     out: OutOpt = Path("reports"),
+    profile: ProfileOpt = None,
 ) -> None:
     """Humanoid: causality on the actor / critic / both, and no aux, per epoch (study actor-critic)."""
-    _curve("figure4", study, db, key, band, format, out)
+    _curve("figure4", study, db, key, band, format, ou, profile=profile)
 
 
 @report_app.command()
@@ -168,9 +183,10 @@ def figure5(
     band: BandOpt = "t68",
     format: FormatOpt = None,
     out: OutOpt = Path("reports"),
+    profile: ProfileOpt = None,
 ) -> None:
     """The four envs x {no aux, tc, prop, caus, repeat, predict}, mean and band (study individual-losses)."""
-    _curve("figure5", study, db, key, band, format, out)
+    _curve("figure5", study, db, key, band, format, ou, profile=profile)
 
 
 @report_app.command()
@@ -183,9 +199,10 @@ def figure6(
     band: BandOpt = "t68",
     format: FormatOpt = None,
     out: OutOpt = Path("reports"),
+    profile: ProfileOpt = None,
 ) -> None:
     """The four envs x {no aux, all} (study joint-losses)."""
-    _curve("figure6", study, db, key, band, format, out)
+    _curve("figure6", study, db, key, band, format, ou, profile=profile)
 
 
 @report_app.command()
@@ -203,9 +220,10 @@ def figure7(
     ] = None,
     format: FormatOpt = None,
     out: OutOpt = Path("reports"),
+    profile: ProfileOpt = None,
 ) -> None:
     """Humanoid, all four losses, two seeds: reward, then each aux loss value (study joint-losses)."""
-    _curve("figure7", study, db, key, "t68", format, out, seeds=seed)
+    _curve("figure7", study, db, key, "t68", format, out, seeds=seed, profile=profile)
 
 
 @report_app.command()
@@ -218,9 +236,10 @@ def figure8(
     band: BandOpt = "t68",
     format: FormatOpt = None,
     out: OutOpt = Path("reports"),
+    profile: ProfileOpt = None,
 ) -> None:
     """Per normaliser: actor / critic / aux mean |g| and reward, with and without caus (study normalisers)."""
-    _curve("figure8", study, db, key, band, format, out)
+    _curve("figure8", study, db, key, band, format, ou, profile=profile)
 
 
 @report_app.command()
@@ -251,15 +270,39 @@ def stats(
     reps: Annotated[int, typer.Option("--reps", help="Bootstrap replications.")] = 10_000,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap (same seed, same numbers).")] = 0,
     out: OutOpt = Path("reports"),
+    profile: ProfileOpt = None,
 ) -> None:
     """Does an aux loss help? Mean, IQM, 95% bootstrap CIs, P(improvement over no aux) (individual-losses)."""
     from roboaux_lab.reports import make, scores, tables
 
-    res, table = make.score_stats(study=study, db=db, key=key, last=last, reps=reps, seed=seed, out=out)
+    res, table = make.score_stats(
+        study=study, db=db, key=key, last=last, reps=reps, seed=seed, out=out, profile=profile
+    )
     out_console.print(tables.markdown(scores.score_display(table)), markup=False)
     notes = scores.score_notes(table, study=res.study or "", key=key, last=last, reps=reps, seed=seed)
     out_console.print(notes[1], markup=False)
     _show(res)
+
+
+@report_app.command()
+@clean_errors
+@_reported
+def profiles(
+    study: Annotated[str, typer.Argument(help="A study: its runs under the thesis and code profiles.")],
+    budget: Annotated[
+        str | None,
+        typer.Option(help="Budget of the runs (default: the one both profiles have runs at)."),
+    ] = None,
+    db: DbOpt = None,
+    key: KeyOpt = DEFAULT_KEY,
+    band: BandOpt = "t68",
+    format: FormatOpt = None,
+    out: OutOpt = Path("reports"),
+) -> None:
+    """A study's code and thesis runs overlaid per env and arm: what the released code's bugs changed."""
+    from roboaux_lab.reports.profile_figure import write_profiles
+
+    _show(write_profiles(study, db=db, budget=budget, key=key, band=band, formats=format or ["png"], out=out))
 
 
 VERDICT_STYLE = {"supported": "green", "contradicted": "red", "inconclusive": "yellow", "missing": "dim"}
@@ -295,7 +338,7 @@ def claims(
     shown = claims_report.display(result.table)
     table = Table(title=f"The thesis' claims ({res.detail})", title_justify="left")
     for col in shown.columns:
-        table.add_column(str(col), overflow="fold")
+        table.add_column(str(col), overflow="fold", no_wrap=col in ("claim", "verdict"))
     at = list(shown.columns).index("verdict")
     for row in shown.itertuples(index=False):
         cells = [escape(str(v)) for v in row]
@@ -318,12 +361,14 @@ def all_(
     band: BandOpt = "t68",
     format: FormatOpt = None,
     out: OutOpt = Path("reports"),
+    profile: ProfileOpt = None,
 ) -> None:
     """Everything there is data for, plus reports/index.md (figures, tables, provenance, missing cells)."""
     from roboaux_lab.reports.index import report_all
     from roboaux_lab.reports.loading import NothingToDraw, store_name
 
-    report = report_all(study=study, db=db, key=key, band=band, formats=format or ["png"], out=out)
+    formats = format or ["png"]
+    report = report_all(study=study, db=db, key=key, band=band, formats=formats, out=out, profile=profile)
     for res in report.results:
         _show(res)
     for name, why in report.skipped.items():

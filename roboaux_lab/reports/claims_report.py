@@ -27,15 +27,18 @@ from roboaux_lab.reports.tables import markdown
 FULL_STEPS = "1M steps (500 epochs)"
 
 
+def _compared(arm: object, baseline: object) -> str:
+    if isinstance(arm, str):
+        return f"{arm} vs {baseline}" if isinstance(baseline, str) else arm
+    return "—"
+
+
 def display(table: pd.DataFrame) -> pd.DataFrame:
     """One line per claim, each estimate with its CI in one cell: "+12.3 [-4.0, 30.1]"."""
     return pd.DataFrame(
         {
             "claim": table["id"],
-            "compared": [
-                f"{r.arm} vs {r.baseline}" if isinstance(r.baseline, str) else (r.arm or "—")
-                for r in table.itertuples()
-            ],
+            "compared": [_compared(r.arm, r.baseline) for r in table.itertuples()],
             "expects": table["direction"],
             "Δ final return [95% CI]": [_ci(r.diff, r.diff_lo, r.diff_hi) for r in table.itertuples()],
             "P(arm > baseline) [95% CI]": [_ci(r.p_improve, r.p_lo, r.p_hi, _p) for r in table.itertuples()],
