@@ -55,7 +55,7 @@ def counts(table: pd.DataFrame) -> str:
     return ", ".join(f"{int(got[v])} {v}" for v in VERDICTS if v in got)
 
 
-def notes(*, budget: str | None, last: int, reps: int, seed: int) -> list[str]:
+def notes(*, budget: str, last: int, reps: int, seed: int) -> list[str]:
     """What the numbers are and what the verdicts can say (one string per point)."""
     out = [
         f"Score of a run: the mean of `rollout/return_history` over its last {last} epochs (succeeded runs, "
@@ -79,7 +79,7 @@ def notes(*, budget: str | None, last: int, reps: int, seed: int) -> list[str]:
     if budget != "full":
         out.append(
             f"The thesis' claims are about {FULL_STEPS}. Runs at a shorter budget "
-            f"({budget or 'as stored'}) check that each comparison can be made, not the claims themselves."
+            f"({budget}) check that each comparison can be made, not the claims themselves."
         )
     return out
 
@@ -93,13 +93,13 @@ def _words(claims: Sequence[Claim]) -> list[str]:
 
 
 def claims_markdown(
-    result: ClaimsTable, *, budget: str | None, profile: str, last: int, reps: int, seed: int
+    result: ClaimsTable, *, budget: str, profile: str, last: int, reps: int, seed: int
 ) -> str:
     """The claims as a markdown document: per figure a table, then the quotes, the rules, the gaps."""
     table = result.table
     lines = [
         "# The thesis' claims, checked against the store\n",
-        f"Profile `{profile}` · budget `{budget or 'as stored'}` · {counts(table)}.\n",
+        f"Profile `{profile}` · budget `{budget}` · {counts(table)}.\n",
     ]
     for figure, rows in table.groupby("figure", sort=True):
         study = str(rows["study"].iloc[0])
@@ -135,20 +135,21 @@ def claims_report(
     if last < 1 or reps < 100:
         raise ReportError(f"need --last >= 1 and --reps >= 100, got {last} and {reps}")
     result = check_claims(db=db, budget=budget, profile=profile, last=last, reps=reps, seed=seed)
+    stored = [d for d in result.studies.values() if d.store_name]
+    shown = budget or ", ".join(sorted({str(d.budget) for d in stored}))  # the budget(s) read
     chosen = next(iter(result.studies.values())).profile
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"{name}.md", out / f"{name}.csv"]
     paths[0].write_text(
-        claims_markdown(result, budget=budget, profile=chosen, last=last, reps=reps, seed=seed)
+        claims_markdown(result, budget=shown, profile=chosen, last=last, reps=reps, seed=seed)
     )
     result.table.to_csv(paths[1], index=False)
-    read = [d for d in result.studies.values() if d.store_name]
-    attempts = sorted({int(a) for d in read for a in d.runs["attempt"].dropna()})
+    attempts = sorted({int(a) for d in stored for a in d.runs["attempt"].dropna()})
     res = make.Result(
         name,
         paths,
         list(result.missing),
-        ", ".join(str(d.store_name) for d in read),
+        ", ".join(str(d.store_name) for d in stored),
         "The thesis' qualitative claims (figures 4-8) beside the final-return differences measured here.",
         f"profile {chosen}; {counts(result.table)}",
         attempts,

@@ -269,6 +269,8 @@ def test_report_files_are_reproducible(known: str, tmp_path: Path) -> None:
     first = (tmp_path / "claims.csv").read_text()
     claims_report.claims_report(db=known, budget="smoke", reps=500, out=tmp_path)
     assert (tmp_path / "claims.csv").read_text() == first
+    claims_report.claims_report(db=known, reps=500, out=tmp_path)  # no --budget: the budget read is named
+    assert "Profile `thesis` · budget `smoke` · " in (tmp_path / "claims.md").read_text()
 
 
 def test_report_all_writes_the_claims_and_indexes_them(
