@@ -170,7 +170,7 @@ def figure4(
     profile: ProfileOpt = None,
 ) -> None:
     """Humanoid: causality on the actor / critic / both, and no aux, per epoch (study actor-critic)."""
-    _curve("figure4", study, db, key, band, format, ou, profile=profile)
+    _curve("figure4", study, db, key, band, format, out, profile=profile)
 
 
 @report_app.command()
@@ -186,7 +186,7 @@ def figure5(
     profile: ProfileOpt = None,
 ) -> None:
     """The four envs x {no aux, tc, prop, caus, repeat, predict}, mean and band (study individual-losses)."""
-    _curve("figure5", study, db, key, band, format, ou, profile=profile)
+    _curve("figure5", study, db, key, band, format, out, profile=profile)
 
 
 @report_app.command()
@@ -202,7 +202,7 @@ def figure6(
     profile: ProfileOpt = None,
 ) -> None:
     """The four envs x {no aux, all} (study joint-losses)."""
-    _curve("figure6", study, db, key, band, format, ou, profile=profile)
+    _curve("figure6", study, db, key, band, format, out, profile=profile)
 
 
 @report_app.command()
@@ -239,7 +239,7 @@ def figure8(
     profile: ProfileOpt = None,
 ) -> None:
     """Per normaliser: actor / critic / aux mean |g| and reward, with and without caus (study normalisers)."""
-    _curve("figure8", study, db, key, band, format, ou, profile=profile)
+    _curve("figure8", study, db, key, band, format, out, profile=profile)
 
 
 @report_app.command()

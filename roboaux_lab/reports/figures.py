@@ -21,6 +21,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from roboaux_lab.reports.annotate import profile_note
 from roboaux_lab.reports.frames import GRAD_KEYS, CurveSet, SeedCurves
 from roboaux_lab.reports.palette import SEED_COLOURS, arm_palette
 from roboaux_lab.reports.roles import DEFAULT_KEY
@@ -75,6 +76,7 @@ def plot_curves(
     palette: Mapping[str, str],
     order: Sequence[str] | None = None,
     linewidth: float = 1.4,
+    linestyle: str = "-",
 ) -> Axes:
     """Mean curves with their bands, one per label.
 
@@ -84,6 +86,7 @@ def plot_curves(
         palette: label -> colour.
         order: Labels to draw, in legend order (default: as they come).
         linewidth: Of the mean lines.
+        linestyle: Of the mean lines (``report profiles`` draws one profile dashed).
 
     Returns:
         The Axes: one Line2D per label (label = the legend text, ydata = the mean) and one
@@ -98,7 +101,8 @@ def plot_curves(
             continue
         x = rows["epoch"].to_numpy(dtype=float)
         colour = palette[label]
-        ax.plot(x, rows["mean"].to_numpy(dtype=float), color=colour, lw=linewidth, label=label, zorder=3)
+        mean = rows["mean"].to_numpy(dtype=float)
+        ax.plot(x, mean, color=colour, lw=linewidth, ls=linestyle, label=label, zorder=3)
         lo, hi = rows["lower"].to_numpy(dtype=float), rows["upper"].to_numpy(dtype=float)
         ok = np.isfinite(lo) & np.isfinite(hi)
         if ok.any():
@@ -228,6 +232,7 @@ def curves_figure(cs: CurveSet, *, palette: Mapping[str, str] | None = None, nco
             ax.margins(x=0.01)
         _legend(fig, drawn_labels, palette)
         _footer(fig, [seed_note(cs), *_partial_lines(cs)])
+        profile_note(fig, cs.profile)
     return fig
 
 
@@ -285,6 +290,7 @@ def figure8(cs: CurveSet, *, palette: Mapping[str, str] | None = None) -> Figure
                     ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 5))
         _legend(fig, drawn, palette)
         _footer(fig, [seed_note(cs), *_partial_lines(cs)])
+        profile_note(fig, cs.profile)
     return fig
 
 
@@ -337,6 +343,7 @@ def figure7(sc: SeedCurves) -> Figure:
             ]
             fig.legend(handles=handles, loc="outside upper center", ncols=len(handles))
         _footer(fig, sc.notes)
+        profile_note(fig, sc.profile)
     return fig
 
 

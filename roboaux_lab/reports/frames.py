@@ -20,6 +20,7 @@ from roboaux_lab.reports.roles import (
     DEFAULT_KEY,
     FIGURE7_SEEDS,
     SUCCEEDED,
+    arm_normalisers,
     env_base,
     norm_name,
     role_apply,
@@ -145,6 +146,8 @@ class CurveSet:
     """(panel, label) -> number of seeds plotted."""
     notes: list[str] = field(default_factory=list)
     """Lines about what was drawn or left out beyond the cells (e.g. ignored envs)."""
+    profile: str = ""
+    """The fidelity profile of the runs drawn (said on the figure)."""
 
     @property
     def missing(self) -> list[str]:
@@ -196,8 +199,9 @@ def _curve_set(
     by = ("panel", "label", "key") if len(keys) > 1 else ("panel", "label")
     summary = summarise(curves, band, by=by)
     cs = cells(figure, labelled, panels, labels, data.study, panel_col=panel_col)
+    seeds = _seeds(curves, "panel")
     return CurveSet(
-        figure, data.study, key, band, summary, panels, labels, cs, _seeds(curves, "panel"), list(notes)
+        figure, data.study, key, band, summary, panels, labels, cs, seeds, list(notes), data.profile
     )
 
 
@@ -256,7 +260,8 @@ def figure8_frames(data: StudyData, key: str = DEFAULT_KEY, band: str = "t68") -
     """Figure 8: per normaliser (panels), with and without the aux loss (labels): the mean |g| of the
     actor, critic and aux gradients and the reward (``summary`` has a ``key`` column)."""
     runs = data.runs.copy()
-    runs["norm"] = [norm_name(r) for _, r in runs.iterrows()] if len(runs) else []
+    asked = arm_normalisers(data.spec)  # "initial, no aux" runs the none job, in its own column
+    runs["norm"] = [asked.get(str(r["arm"])) or norm_name(r) for _, r in runs.iterrows()] if len(runs) else []
     labelled = with_labels(runs, role_losses, within=("env", "norm"))
     labelled, _, notes = _one_env(labelled, "Humanoid", "figure8")
     present = _present(labelled, "norm")
@@ -292,6 +297,7 @@ class SeedCurves:
     """loss -> the stored key drawn for it (``aux/critic/<loss>``, else ``aux/actor/<loss>``)."""
     cells: list[Cell]
     notes: list[str]
+    profile: str = ""
 
     @property
     def missing(self) -> list[str]:
@@ -332,4 +338,4 @@ def figure7_frames(data: StudyData, key: str = DEFAULT_KEY, seeds: Sequence[int]
     wanted = {key, *aux_keys.values()}
     df = df[df["key"].isin(wanted)].reset_index(drop=True)
     cs = cells("figure7", labelled, [env], ["all"], data.study)
-    return SeedCurves(data.study, env, "all", key, df, chosen, losses, aux_keys, cs, notes)
+    return SeedCurves(data.study, env, "all", key, df, chosen, losses, aux_keys, cs, notes, data.profile)

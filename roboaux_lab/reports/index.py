@@ -91,6 +91,7 @@ def report_all(
     out: Path = Path("reports"),
     reps: int = 10_000,
     seed: int = 0,
+    profile: str | None = None,
 ) -> Report:
     """Write every figure and table there is data for, then ``out/index.md``.
 
@@ -98,6 +99,7 @@ def report_all(
         study: Read every figure from this one study (default: each figure's own study).
         db, key, band, formats, out: As for the single figures.
         reps, seed: Of the bootstrap in the statistics.
+        profile: The fidelity profile of the runs drawn (default: each study's own).
     """
     make.check_band(band)
     formats = make.check_formats(formats)
@@ -115,7 +117,15 @@ def report_all(
     _try(report, "figure3", partial(make.renders, formats=formats, out=out))
     for name in STORE_FIGURES:
         fig = partial(
-            make.curve_figure, name, study=study, db=db, key=key, band=band, formats=formats, out=out
+            make.curve_figure,
+            name,
+            study=study,
+            db=db,
+            key=key,
+            band=band,
+            formats=formats,
+            out=out,
+            profile=profile,
         )
         _try(report, name, fig)
     _try(report, "table1", partial(make.table1, studies=[study] if study else None, db=db, out=out, csv=True))
@@ -124,7 +134,17 @@ def report_all(
         _try(
             report,
             name,
-            partial(make.score_stats, study=s, db=db, key=key, reps=reps, seed=seed, out=out, name=name),
+            partial(
+                make.score_stats,
+                study=s,
+                db=db,
+                key=key,
+                reps=reps,
+                seed=seed,
+                out=out,
+                name=name,
+                profile=profile,
+            ),
         )
     _try(report, "claims", partial(claims_report, db=db, reps=reps, seed=seed, out=out))
     report.index = write_index(report, out=out, db=db, key=key, band=band)

@@ -4,8 +4,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import json
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import pandas as pd
 
@@ -21,6 +23,10 @@ class StudyData:
     db: str | None
     where: str
     runs: pd.DataFrame
+    profile: str = ""
+    """The fidelity profile of the runs ("thesis", "code"; several comma-separated if mixed)."""
+    spec: Mapping[str, Any] | None = None
+    """The study's spec as ``study run`` stored it (its arms' overrides), if it did."""
 
     def plotted(self, states: Sequence[str] = SUCCEEDED) -> pd.DataFrame:
         return self.runs[self.runs["state"].isin(states)]
@@ -33,12 +39,18 @@ def store_name(db: str | None) -> str:
     return display_name(resolve_url(db))
 
 
-def study_hint(study: str, env: str | None = None) -> str:
-    """The command that would produce a study's (or one env's) runs; NAME@BUDGET is NAME run
-    with --budget BUDGET."""
-    name, _, budget = study.partition("@")
-    flags = (f" --budget {budget}" if budget else "") + (f" --env {env}" if env else "")
-    return f"roboaux study run {name}{flags}"
+def study_hint(study: str, env: str | None = None, profile: str | None = None) -> str:
+    """The command that would produce a study's (or one env's) runs: ``NAME@BUDGET+PROFILE[k=v]`` is
+    NAME run with ``--budget BUDGET --profile PROFILE --set k=v``."""
+    from roboaux_lab.studies.store_names import parse_store_name, run_flags
+
+    flags = run_flags(study)
+    if profile and "--profile" not in flags:
+        flags = f"{flags} --profile {profile}".strip()
+    flags += f" --env {env}" if env else ""
+    return f"roboaux study run {parse_store_name(study).study}" + (
+        f" {flags.strip()}" if flags.strip() else ""
+    )
 
 
 class NothingToDraw(ReportError):
@@ -52,8 +64,13 @@ class NothingToDraw(ReportError):
         self.missing = list(missing)
 
 
-def load_study(study: str, db: str | None) -> StudyData:
-    """Read one study's runs from the store.
+def load_study(study: str, db: str | None, profile: str | None = None) -> StudyData:
+    """Read one study's runs from the store, under one fidelity profile.
+
+    ``study`` is a store name. Without runs under that name (or under ``profile``), its variant
+    that has them is read: ``study run NAME --budget smoke --profile code`` stores
+    ``NAME@smoke+code``, so a smoke or code run never mixes with the real one. ``profile`` None
+    means the study file's own profile (names without ``+PROFILE``).
 
     Raises:
         ReportError: If the store holds no runs at all, or none for ``study`` (the message names the
@@ -66,25 +83,70 @@ def load_study(study: str, db: str | None) -> StudyData:
     try:
         df = runs(study=study, db=db)
     except StoreNotFoundError:
-        raise NothingToDraw(f"there is no store at {where}; run {study_hint(study)}") from None
-    if df.empty and "@" not in study:
-        # `study run NAME --budget smoke` stores NAME@smoke, so a smoke run never mixes with the
-        # real one; with no runs of NAME itself, draw its budget variant with the most runs.
-        every = runs(db=db)
-        variants = every[every["study"].astype(str).str.startswith(study + "@")]
-        if not variants.empty:
-            study = str(variants["study"].value_counts().sort_index().idxmax())
-            df = runs(study=study, db=db)
+        raise NothingToDraw(
+            f"there is no store at {where}; run {study_hint(study, profile=profile)}"
+        ) from None
+    if profile is not None:
+        df = df[df["profile"] == profile].reset_index(drop=True)
     if df.empty:
         every = runs(db=db)
+        variant = pick_variant(study, every, profile)
+        if variant is not None:
+            study, df = variant, runs(study=variant, db=db)
+            df = df[df["profile"] == profile].reset_index(drop=True) if profile is not None else df
+    if df.empty:
+        every = runs(db=db)
+        hint = study_hint(study, profile=profile)
         if every.empty:
-            raise NothingToDraw(f"the store at {where} holds no runs; run {study_hint(study)}")
+            raise NothingToDraw(f"the store at {where} holds no runs; run {hint}")
         have = sorted({s for s in every["study"].dropna().unique() if s})
+        under = f" under profile {profile}" if profile else ""
         raise NothingToDraw(
-            f"the store at {where} holds no runs of study {study!r} (it has: {', '.join(have) or 'none'}); "
-            f"run {study_hint(study)}"
+            f"the store at {where} holds no runs of study {study!r}{under} "
+            f"(it has: {', '.join(have) or 'none'}); run {hint}"
         )
-    return StudyData(study=study, db=db, where=where, runs=df)
+    shown = ", ".join(sorted(df["profile"].dropna().astype(str).unique()))
+    return StudyData(study=study, db=db, where=where, runs=df, profile=shown, spec=stored_spec(study, db))
+
+
+def pick_variant(
+    study: str, every: pd.DataFrame, profile: str | None, budget: str | None = None
+) -> str | None:
+    """The store study with runs of ``study`` under ``profile`` (None: the file's own, no
+    ``+PROFILE``) and ``budget`` (None: any; the file's own first), same ``--set`` base; among
+    several, the one with the most runs."""
+    from roboaux_lab.studies.store_names import parse_store_name
+
+    if every.empty:
+        return None
+    want = parse_store_name(study)
+    names = every["study"].fillna("").astype(str)
+    parts = names.map(parse_store_name)
+    same = parts.map(lambda p: p.study == want.study and p.sets == want.sets).astype(bool)
+    if profile is not None:
+        same &= every["profile"] == profile
+    else:
+        same &= parts.map(lambda p: p.profile == want.profile).astype(bool)
+    if budget is not None or want.budget is not None:
+        same &= every["budget"] == (budget or want.budget)
+    rows = names[same]
+    if rows.empty:
+        return None
+    counts = rows.value_counts().sort_index()
+    own = [n for n in counts.index if parse_store_name(n).budget is None]
+    return str(own[0] if own else counts.idxmax())
+
+
+def stored_spec(study: str, db: str | None) -> Mapping[str, Any] | None:
+    """The spec ``study run`` stored with the study (None for studies made without one)."""
+    from roboaux_lab.db import RunStore
+
+    with RunStore(db) as store:
+        record = store.get_study(study)
+    if record is None or not record.spec_json:
+        return None
+    spec: Mapping[str, Any] = json.loads(record.spec_json)
+    return spec
 
 
 def with_labels(

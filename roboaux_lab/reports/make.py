@@ -173,8 +173,9 @@ def curve_figure(
     formats: Sequence[str] = ("png",),
     out: Path = Path("reports"),
     seeds: Sequence[int] | None = None,
+    profile: str | None = None,
 ) -> Result:
-    """Figures 4-8 from the store.
+    """Figures 4-8 from the store, from the runs of one fidelity ``profile`` (None: the study's own).
 
     Raises:
         NothingToDraw: Nothing at all can be drawn (no store, no runs, or none finished); its
@@ -186,24 +187,26 @@ def curve_figure(
     check_band(band)
     check_formats(formats)
     study = study or roles.DEFAULT_STUDIES[name]
-    data = loading.load_study(study, db)
+    data = loading.load_study(study, db, profile)
+    study = data.study
     loading.check_key(data, key)
     if name == "figure7":
         sc = fr.figure7_frames(data, key, seeds)
         missing, empty = sc.missing, sc.curves.empty
         fig_fn: Callable[[], Figure] = partial(figures.figure7, sc)
-        detail = f"study {study!r}, {sc.env}, seeds {', '.join(map(str, sc.seeds)) or 'none'}; y = {key}"
+        seeds_text = ", ".join(map(str, sc.seeds)) or "none"
+        detail = f"study {study!r} (profile {data.profile}), {sc.env}, seeds {seeds_text}; y = {key}"
     else:
         if name not in CURVE_FRAMES:
             raise ReportError(f"unknown figure {name!r}; valid: {', '.join(FIGURES)}")
         cs = CURVE_FRAMES[name](data, key, band)
         missing, empty = cs.missing, cs.summary.empty
         fig_fn = partial(figures.figure8 if name == "figure8" else figures.curves_figure, cs)
-        detail = f"study {study!r}; y = {key}; {figures.seed_note(cs) or 'no seeds'}"
+        detail = f"study {study!r} (profile {data.profile}); y = {key}; {figures.seed_note(cs) or 'no seeds'}"
     if empty:
         raise loading.NothingToDraw(
             f"{name}: no finished runs to draw in study {study!r} at {data.where}; "
-            f"run {loading.study_hint(study)}",
+            f"run {loading.study_hint(study, profile=profile)}",
             missing,
         )
     paths = save(fig_fn(), out, name, formats)
@@ -220,10 +223,8 @@ def figure(name: str, **kw: Any) -> Result:
         )
     if name == "figure3":
         return renders(**{k: v for k, v in kw.items() if k in ("envs", "formats", "out")})
-    return curve_figure(
-        name,
-        **{k: v for k, v in kw.items() if k in ("study", "db", "key", "band", "formats", "out", "seeds")},
-    )
+    keys = ("study", "db", "key", "band", "formats", "out", "seeds", "profile")
+    return curve_figure(name, **{k: v for k, v in kw.items() if k in keys})
 
 
 # --- tables ----------------------------------------------------------------------------------------------
@@ -270,6 +271,7 @@ def score_stats(
     out: Path = Path("reports"),
     csv: bool = True,
     name: str = "stats",
+    profile: str | None = None,
 ) -> tuple[Result, pd.DataFrame]:
     """The "does it help?" table: ``out/stats.md`` and ``out/stats.csv``; also returns the DataFrame."""
     import math
@@ -279,7 +281,8 @@ def score_stats(
     if last < 1 or reps < 100:
         raise ReportError(f"need --last >= 1 and --reps >= 100, got {last} and {reps}")
     study = study or roles.DEFAULT_STUDIES["stats"]
-    data = loading.load_study(study, db)
+    data = loading.load_study(study, db, profile)
+    study = data.study
     scores = sc.final_frame(data, key, last)
     if scores.empty:
         raise loading.NothingToDraw(
@@ -311,7 +314,7 @@ def score_stats(
         missing,
         study,
         "Final-score statistics per env and arm.",
-        f"study {study!r}; last {last} epochs of {key}",
+        f"study {study!r} (profile {data.profile}); last {last} epochs of {key}",
         _attempts(data),
     )
     return res, table

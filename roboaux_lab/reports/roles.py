@@ -1,16 +1,18 @@
 """Which runs play which role in a figure: arm -> label, from the stored config.
 
 Arms are mapped to figure roles from their *stored configs* (``aux.losses``, ``aux.apply_to``,
-``norm.name``), never from their label strings, which only serve as a fallback when a config
-column is missing. Also the names every report shares: default key, studies, env order. Loss and
-normaliser names, aliases and the four priors come from :mod:`roboaux_lab.names`.
+``norm.name``, or the normaliser the arm asks for in the study's stored spec), never from their
+label strings, which only serve as a fallback when a config column is missing. Also the names
+every report shares: default key, studies, env order. Loss and normaliser names, aliases and the
+four priors come from :mod:`roboaux_lab.names`.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 import pandas as pd
 
@@ -86,6 +88,21 @@ def norm_name(row: pd.Series) -> str:
         return NORMALISER_NAMES.resolve(name)
     head = re.split(r"[+,]", str(row.get("arm") or ""))[0].strip()  # "clip + caus", "clip, no aux"
     return NORMALISER_NAMES.resolve(head) if head else "?"
+
+
+def arm_normalisers(spec: Mapping[str, Any] | None) -> dict[str, str]:
+    """Arm label -> the normaliser the arm asks for in the study's stored spec (its overrides, else
+    the base). An arm whose normaliser cannot act runs the ``none`` job (figure 8's "initial, no
+    aux"), so its stored config says ``none``: this keeps it in its own column."""
+    if not spec:
+        return {}
+    base = {**spec.get("base", {}), **spec.get("sets", {})}
+    out = {}
+    for arm in spec.get("arms", []):
+        name = arm.get("overrides", {}).get("norm.name", base.get("norm.name"))
+        if isinstance(name, str):
+            out[str(arm.get("label"))] = NORMALISER_NAMES.resolve(name)
+    return out
 
 
 def env_base(env_id: str) -> str:
