@@ -87,6 +87,9 @@ class PackNets:
     :data:`REPR_ROWS`, so one stacked pass runs all four (targets on s', online on s) and the
     online pair is one block for the aux step; each head sits next to its target:
     ``actor_bank`` (2, S, P) [actor', actor] and ``critic_bank`` (2, S, P) [critic, critic'].
+    With the action at the critic's input (``net.critic_action = input``) the critic's
+    representation is wider than the actor's and the four cannot stack: ``repr_bank`` is then
+    one flat buffer of the four (S, P_i) blocks in the same order, each contiguous.
     """
 
     REPR_ROWS = ("actor_t", "actor", "critic", "critic_t")
@@ -95,10 +98,20 @@ class PackNets:
         net = cfg.net
         a0, c0 = init_actor(obs_dim, act_dim, net, gens), init_critic(obs_dim, act_dim, net, gens)
         s = self.members = len(gens)
-        self.repr_bank = torch.zeros(4, s, flat_width(_repr_part(a0)))
+        pa, pc = flat_width(_repr_part(a0)), flat_width(_repr_part(c0))
+        shapes = [{k: v.shape for k, v in _repr_part(p).items()} for p in (a0, c0)]
+        self.stacked_reprs = shapes[0] == shapes[1]
+        """Whether the four representations stack as one (4, S, P) bank (the action enters the
+        critic after its representation)."""
+        if self.stacked_reprs:
+            self.repr_bank = torch.zeros(4, s, pa)
+            rb = list(self.repr_bank)
+        else:
+            self.repr_bank = torch.zeros(2 * s * (pa + pc))
+            rb = [v.view(s, -1) for v in self.repr_bank.split([s * pa, s * pa, s * pc, s * pc])]
         self.actor_bank = torch.zeros(2, s, flat_width(_head_part(a0)))
         self.critic_bank = torch.zeros(2, s, flat_width(_head_part(c0)))
-        rb, ab, cb = self.repr_bank, self.actor_bank, self.critic_bank
+        ab, cb = self.actor_bank, self.critic_bank
         self.actor = Net(a0, True, rb[1], ab[1])
         self.critic = Net(c0, True, rb[2], cb[0])
         self.actor_t = Net(a0, False, rb[0], ab[0])
@@ -142,7 +155,8 @@ class Objective:
     trains_repr: bool
     """Whether the aux step reaches the representations (predict alone did not, in the code)."""
     l2: dict[str, float]
-    """Critic kernel -> c of c/2 ||W||^2 (2c for the representation's under legacy_dup_l2)."""
+    """Critic kernel -> c of c/2 ||W||^2 (2c for the representation's under legacy_dup_l2);
+    empty when ``ddpg.critic_l2 = 0``."""
     weights: Mapping[str, float]
     aux_ratio: float
 
@@ -153,7 +167,7 @@ class Objective:
             cfg.norm, legacy_initial_norm_shared=cfg.fidelity.legacy_initial_norm_shared
         )
         c = cfg.ddpg.critic_l2
-        l2 = {k: c for k in kernel_keys(critic)}
+        l2 = {k: c for k in kernel_keys(critic)} if c != 0 else {}  # c = 0: no term to compute
         if cfg.fidelity.legacy_dup_l2:
             for k in repr_keys(critic):
                 if k in l2:
@@ -178,13 +192,13 @@ class Objective:
     def combine(self, raw: dict[str, Tensor]) -> Tensor:
         return combine_aux(raw, self.norm, weights=self.weights, aux_ratio=self.aux_ratio)
 
-    def critic_l2(self, critic: Params) -> Tensor:
+    def critic_l2(self, critic: Params) -> Tensor | None:
+        """c/2 ||W||^2 per member; None without L2 (adding zeros would give the same bits)."""
         total: Tensor | None = None
         for k, c in self.l2.items():
             w = critic[k]
             term = (w * w).sum((1, 2)) * (0.5 * c)
             total = term if total is None else total + term
-        assert total is not None
         return total
 
 

@@ -1,4 +1,4 @@
-"""Fidelity profiles (thesis, code) and budgets (full, quick, smoke), and :func:`make_config`.
+"""Fidelity profiles (thesis, code, sb3) and budgets (full, quick, smoke), and :func:`make_config`.
 
 The flow is one direction: defaults -> fidelity profile -> budget -> overrides (study file, arm,
 command line) -> canonical names -> range checks -> a frozen :class:`RunConfig`.
@@ -32,6 +32,27 @@ PROFILES: dict[str, dict[str, Any]] = {
         "ddpg.tau": 0.01,
         "ddpg.noise_adapt_interval": 1,
         "norm.eps": 1e-9,  # the published runs; the final released code's 1e-5 is the default
+    },
+    # Stable-Baselines3 DDPG's algorithm (MlpPolicy) on the thesis' schedule and sizes: a trusted
+    # reference to check the trainer against (bench/learning.py) and a modern baseline for the aux
+    # losses. Time-outs bootstrap (SB3's handle_timeout_termination), Adam eps 1e-8 on sqrt(v_hat),
+    # tau 0.001, width 64 x 2, batch 64: the defaults. Its warm-up acts uniformly at random for the
+    # 500 warm-up steps (SB3 learning_starts = 500 trains first after 600 steps, as here).
+    "sb3": {
+        "fidelity.profile": "sb3",
+        "net.layer_norm": False,
+        "net.critic_action": "input",
+        "net.init": "torch",
+        "ddpg.obs_norm": False,
+        "ddpg.critic_l2": 0.0,
+        "ddpg.actor_lr": 1e-3,
+        "ddpg.critic_lr": 1e-3,
+        "ddpg.exploration": "gaussian",
+        "ddpg.action_noise_std": 0.2,
+        # the hand-written passes implement the action after the representation only
+        "ddpg.backprop": "autograd",
+        "norm.name": "none",
+        "loop.warmup_actions": "uniform",
     },
 }
 

@@ -1,7 +1,9 @@
 """The configuration tree of one training run: frozen dataclasses, their canonical JSON and hash.
 
-Every field is recorded in the run's canonical JSON; its SHA-256 identifies the job, so a field
-added here (even with a default) changes every hash: bump ``SCHEMA_VERSION`` when a meaning changes.
+Every field is recorded in the run's canonical JSON; its SHA-256 identifies the job. A field added
+after stored jobs exist is declared with :func:`added`: left out of the canonical JSON while it holds
+its default (the computation every older job ran), so their hashes stay; at any other value it is
+recorded like every field. Bump ``SCHEMA_VERSION`` when a meaning changes.
 """
 
 from __future__ import annotations
@@ -12,6 +14,14 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any, Literal
 
 SCHEMA_VERSION = 1  # bump when a field's meaning changes: old hashes must not match new jobs
+_OMIT_AT_DEFAULT = "omit_at_default"
+
+
+def added(default: Any) -> Any:
+    """A field added after schema 1: its default must reproduce what older jobs computed, and it is
+    left out of the canonical JSON (and so of the hash) while it holds that default."""
+    return field(default=default, metadata={_OMIT_AT_DEFAULT: True})
+
 
 Owner = Literal["actor", "critic"]
 ApplyTo = Literal["actor", "critic", "both"]
@@ -36,6 +46,13 @@ class NetConfig:
     depth: int = 2
     """Dense -> LayerNorm -> ReLU blocks in each representation g."""
     layer_norm: bool = True
+    critic_action: Literal["after_repr", "input"] = added("after_repr")
+    """Where the action enters the critic: after its representation, [g_c(s), a] -> Dense ->
+    Q (depth + 1 hidden layers, the thesis), or at its input, g_c([s, a]) -> Q (depth hidden
+    layers, SB3's MlpPolicy); then z_c is a function of (s, a) (docs/fidelity.md)."""
+    init: Literal["glorot", "torch"] = added("glorot")
+    """glorot: Glorot-uniform kernels, zero biases, output layers U(+-3e-3) (TF, the code);
+    torch: every layer as torch.nn.Linear, kernels and biases U(+-1/sqrt(fan_in))."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,6 +69,13 @@ class DDPGConfig:
     obs_clip: float = 5.0
     obs_var_floor: float = 1e-2
     """std = sqrt(max(var, floor)): the baselines RunningMeanStd floor, std >= 0.1."""
+    obs_norm: bool = added(True)
+    """Running observation normalisation (and obs_clip); false: the networks see raw observations."""
+    exploration: Literal["param", "gaussian"] = added("param")
+    """param: adaptive parameter noise (noise_*); gaussian: a = clip(mu(s) + N(0, std^2), -1, 1)
+    with std = action_noise_std, each member's draws from its own generator."""
+    action_noise_std: float = added(0.2)
+    """gaussian exploration: the std of the action noise, on actions scaled to [-1, 1]."""
     noise_initial_std: float = 0.2
     noise_desired_std: float = 0.2
     noise_coef: float = 1.01
@@ -105,6 +129,9 @@ class LoopConfig:
     train_steps: int = 50
     warmup_cycles: int = 5
     """Cycles of epoch 0 that only collect data (500 steps)."""
+    warmup_actions: Literal["policy", "uniform"] = added("policy")
+    """How the warm-up cycles act: the exploring policy, or uniform random actions in [-1, 1]
+    from each member's generator (SB3's learning_starts)."""
     eval_every: int = 10
     """Epochs between deterministic evaluations (0 = never); the last epoch always evaluates."""
     eval_episodes: int = 3
@@ -154,10 +181,12 @@ class RunConfig:
     budget: str = "full"
 
     def to_dict(self) -> dict[str, Any]:
-        return _to_plain(self)
+        """Every field, added ones included."""
+        return _to_plain(self, omit_defaults=False)
 
     def canonical_json(self) -> str:
-        payload = {"schema_version": SCHEMA_VERSION, **self.to_dict()}
+        """Sorted-key JSON of every field, less :func:`added` fields at their default."""
+        payload = {"schema_version": SCHEMA_VERSION, **_to_plain(self, omit_defaults=True)}
         return json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
     def config_hash(self) -> str:
@@ -168,11 +197,15 @@ class RunConfig:
         return replace(self, seed=0)
 
 
-def _to_plain(obj: Any) -> Any:
+def _to_plain(obj: Any, omit_defaults: bool) -> Any:
     if is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _to_plain(getattr(obj, f.name)) for f in fields(obj)}
+        return {
+            f.name: _to_plain(getattr(obj, f.name), omit_defaults)
+            for f in fields(obj)
+            if not (omit_defaults and f.metadata.get(_OMIT_AT_DEFAULT) and getattr(obj, f.name) == f.default)
+        }
     if isinstance(obj, tuple | list):
-        return [_to_plain(v) for v in obj]
+        return [_to_plain(v, omit_defaults) for v in obj]
     if isinstance(obj, dict):
-        return {str(k): _to_plain(v) for k, v in obj.items()}
+        return {str(k): _to_plain(v, omit_defaults) for k, v in obj.items()}
     return obj

@@ -1,8 +1,9 @@
 """A train cycle's batches: replay rows drawn with each member's RNG, observations normalised.
 
 The normaliser's (mean, 1/std) are taken once at the start of a cycle and stay fixed for its
-updates, as in baselines. Every draw consumes the members' numpy RNGs in a fixed order, so the
-curves depend on the call order here: keep it.
+updates, as in baselines (with ``ddpg.obs_norm = false`` the batches hold raw observations).
+Every draw consumes the members' numpy RNGs in a fixed order, so the curves depend on the call
+order here: keep it.
 """
 
 from __future__ import annotations
@@ -24,10 +25,10 @@ class CycleBatches:
         replay: PackReplay,
         rngs: list[np.random.Generator],
         pairs: bool,
-        norm: tuple[Tensor, Tensor],
+        norm: tuple[Tensor, Tensor] | None,
     ) -> None:
         self.cfg, self.replay, self.rngs, self.pairs = cfg, replay, rngs, pairs
-        self.mean, self.inv_std = norm
+        self.norm = norm
         self.rows = np.arange(len(rngs))[:, None]  # one row per member
 
     def train(self, batch_size: int) -> TrainBatch:
@@ -45,7 +46,7 @@ class CycleBatches:
         parts = [rp.obs[rows, j], rp.next_obs(j)]
         if self.pairs:
             parts += [rp.obs[rows, k], rp.next_obs(k)]
-        x = normalise(torch.from_numpy(np.concatenate(parts, 1)), self.mean, self.inv_std, cfg.ddpg.obs_clip)
+        x = self._seen(torch.from_numpy(np.concatenate(parts, 1)))
         xs = x.split(batch_size, 1)
         done = done_flags(rp.term[rows, j], rp.trunc[rows, j], cfg.fidelity.timeout_is_terminal)
         return TrainBatch(
@@ -65,5 +66,10 @@ class CycleBatches:
     def observations(self, batch_size: int) -> Tensor:
         """Normalised observations only, (S, B, D): what the parameter-noise adaptation compares."""
         idx = self.replay.sample_plain(self.rngs, batch_size)
-        obs = torch.from_numpy(self.replay.obs[self.rows, idx])
-        return normalise(obs, self.mean, self.inv_std, self.cfg.ddpg.obs_clip)
+        return self._seen(torch.from_numpy(self.replay.obs[self.rows, idx]))
+
+    def _seen(self, obs: Tensor) -> Tensor:
+        """Raw observations as the networks see them (normalised and clipped, or raw)."""
+        if self.norm is None:
+            return obs
+        return normalise(obs, self.norm[0], self.norm[1], self.cfg.ddpg.obs_clip)

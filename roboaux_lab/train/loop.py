@@ -22,17 +22,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from roboaux_lab.agent.acting import NumpyActor
 from roboaux_lab.agent.ddpg import PackAgent
 from roboaux_lab.agent.envs import action_scaler, env_dims, make_env
 from roboaux_lab.agent.networks import actor
-from roboaux_lab.agent.noise import PackParamNoise
 from roboaux_lab.agent.obs_norm import PackObsNorm
 from roboaux_lab.agent.replay import PackReplay
 from roboaux_lab.config import RunConfig
 from roboaux_lab.train import checkpoint as ckpt
 from roboaux_lab.train.batch import CycleBatches
 from roboaux_lab.train.errors import PackError
+from roboaux_lab.train.explore import Acting
 from roboaux_lab.train.metrics import CycleStats, MemberRuntime, epoch_metrics
 from roboaux_lab.train.resume import restore, save_checkpoints
 from roboaux_lab.train.sink import MetricSink
@@ -69,10 +68,8 @@ class PackTrainer:
         self.agent = PackAgent(cfg, self.obs_dim, self.act_dim, self.gens)
         self.replay = PackReplay(n, cfg.ddpg.replay_size, self.obs_dim, self.act_dim)
         self.obs_norm = PackObsNorm(n, self.obs_dim, cfg.ddpg.obs_var_floor, cfg.ddpg.obs_clip)
-        d = cfg.ddpg
-        self.noise = PackParamNoise(n, d.noise_initial_std, d.noise_desired_std, d.noise_coef)
-        self.pert = {k: v.detach().clone() for k, v in self.agent.actor.items()}
-        self.acting = NumpyActor(self.pert)  # views of pert: it follows every re-perturbation
+        self.acting = Acting(cfg, self.agent.actor, self.gens, self.act_dim)
+        self.noise, self.pert = self.acting.noise, self.acting.pert  # what a checkpoint holds
         self.epoch = 0  # epochs finished
         self.cycles_done = 0
         self.train_steps = 0
@@ -85,7 +82,7 @@ class PackTrainer:
             for s, (env, c) in enumerate(zip(self.envs, cfgs, strict=True)):
                 obs, _ = env.reset(seed=c.seed)
                 self.members[s].obs = obs.astype(np.float32)
-                self.noise.perturb_member(self.agent.actor, self.pert, s, self.gens[s])
+                self.acting.episode_start(s)
             for env, c in zip(self.eval_envs, cfgs, strict=False):
                 env.reset(seed=c.seed + EVAL_SEED_OFFSET)
 
@@ -139,7 +136,7 @@ class PackTrainer:
                 lengths=ep_lengths[s],
                 actions=actions[s],
                 act_dim=self.act_dim,
-                noise_std=self.noise.sigma[s],
+                noise=self.acting.metrics(s),
                 duration=duration,
                 updates=updates,
             )
@@ -160,8 +157,7 @@ class PackTrainer:
     def _act(self) -> np.ndarray:
         mean, std = self.obs_norm.mean_std()
         obs = np.stack([m.obs for m in self.members])
-        x = np.clip((obs - mean) / std, -self.cfg.ddpg.obs_clip, self.cfg.ddpg.obs_clip).astype(np.float32)
-        return np.clip(self.acting.act(x), -1.0, 1.0)
+        return self.acting.act(obs, mean, std, warmup=self.cycles_done < self.cfg.loop.warmup_cycles)
 
     def _rollout(
         self, ep_returns: list[list[float]], ep_lengths: list[list[int]], actions: list[list[np.ndarray]]
@@ -193,7 +189,7 @@ class PackTrainer:
                     m.episode += 1
                     m.ep_return, m.ep_len = 0.0, 0
                     m.obs = self.envs[s].reset()[0].astype(np.float32)
-                    self.noise.perturb_member(self.agent.actor, self.pert, s, self.gens[s])
+                    self.acting.episode_start(s)
             if idx:  # the members' transitions stored at once, one array op per field
                 members = np.array(idx)
                 o0, o1, rew, term_, trunc_, ep = zip(*step, strict=True)
@@ -214,14 +210,15 @@ class PackTrainer:
 
     def _train_cycle(self, acc: CycleStats, grads: bool, diagnose: bool) -> int:
         cfg = self.cfg
-        batches = CycleBatches(cfg, self.replay, self.rngs, self.agent.pairs, self.obs_norm.normaliser())
+        norm = self.obs_norm.normaliser() if cfg.ddpg.obs_norm else None
+        batches = CycleBatches(cfg, self.replay, self.rngs, self.agent.pairs, norm)
         active = np.array([m.active for m in self.members])
         if not self.calibrated and self.agent.norm.needs_calibration:
             self.agent.calibrate(batches.train(cfg.norm.init_samples))
         self.calibrated = True
         n = cfg.loop.train_steps
         for i in range(n):
-            if self.train_steps % cfg.ddpg.noise_adapt_interval == 0:
+            if self.acting.adapts(self.train_steps):
                 obs = batches.observations(cfg.ddpg.batch_size)
                 with torch.no_grad():
                     acc.add_noise(self.noise.adapt(self.agent.actor, obs, self.gens, active))
@@ -265,7 +262,7 @@ class PackTrainer:
         p = {k: v.detach()[s : s + 1] for k, v in self.agent.actor.items()}
         ret, n, done = 0.0, 0, False
         while not done:
-            x = np.clip((obs - mean[s]) / std[s], -self.cfg.ddpg.obs_clip, self.cfg.ddpg.obs_clip)
+            x = self.acting.observe(obs, mean[s], std[s])
             with torch.inference_mode():
                 a = actor(p, torch.from_numpy(x.astype(np.float32)).view(1, 1, -1)).view(-1).numpy()
             obs, r, term, trunc, _ = env.step(self.centre + self.half * a)

@@ -74,11 +74,12 @@ def epoch_metrics(
     lengths: list[int],
     actions: list[np.ndarray],
     act_dim: int,
-    noise_std: float,
+    noise: dict[str, float],
     duration: float,
     updates: int,
 ) -> dict[str, float]:
-    """Member s's metrics of one epoch; ``returns``, ``lengths``, ``actions`` are that epoch's."""
+    """Member s's metrics of one epoch; ``returns``, ``lengths``, ``actions`` are that epoch's,
+    ``noise`` the exploration's scale (:meth:`roboaux_lab.train.explore.Acting.metrics`)."""
     nan = math.nan
     acts = np.stack(actions) if actions else np.zeros((1, act_dim))
     out = {
@@ -89,7 +90,7 @@ def epoch_metrics(
         "rollout/episode_steps": float(np.mean(lengths)) if lengths else nan,
         "rollout/actions_mean": float(acts.mean()),
         "rollout/actions_std": float(acts.std()),
-        "noise/param_stddev": float(noise_std),
+        **noise,  # noise/param_stddev, or noise/action_stddev (gaussian exploration)
         "perf/env_steps_per_s": len(actions) / duration if duration > 0 else nan,
         "perf/updates_per_s": updates / duration if duration > 0 else nan,
         "total/steps": float(m.total_steps),

@@ -2,8 +2,9 @@
 the manual path leaves to it).
 
 main: y = r + (1 - done) gamma Q'(s', mu'(s')) on the targets; critic loss mean (Q(s, a) - y)^2
-+ L2 and actor loss -mean Q(s, mu(s)), each through the normaliser (with aux.update = joint,
-plus each owner's combined aux loss); one backward pass, one Adam step.
+(+ L2 unless ``ddpg.critic_l2 = 0``) and actor loss -mean Q(s, mu(s)), each through the
+normaliser (with aux.update = joint, plus each owner's combined aux loss); one backward pass,
+one Adam step. The action enters the critic where ``net.critic_action`` says.
 aux: every aux term of every owner on the *updated* representations, weighted, normalised and
 combined; one step of the separate Adam (and, on a diagnostics step, each term's gradient).
 
@@ -20,7 +21,7 @@ from torch import Tensor
 
 from roboaux_lab.agent import diagnostics
 from roboaux_lab.agent.gradients import MainResult, Step
-from roboaux_lab.agent.networks import actor, critic, critic_head, repr_keys, representation
+from roboaux_lab.agent.networks import actor, critic, critic_head, critic_input, repr_keys, representation
 from roboaux_lab.agent.parts import Objective, Optimisers, PackNets, TrainBatch
 from roboaux_lab.config import Owner, RunConfig
 from roboaux_lab.losses import AuxBatch
@@ -60,14 +61,22 @@ class AutogradPath:
         with torch.no_grad():
             q1 = critic(nets.critic_t.params, b.obs1, actor(nets.actor_t.params, b.obs1))
             y = b.rew + (1.0 - b.done) * cfg.ddpg.gamma * q1
-        z_c = representation(c_p, b.obs0)
+        z_c = representation(c_p, critic_input(c_p, b.obs0, b.act))
         q = critic_head(c_p, z_c, b.act)
         td = q - y
-        critic_raw = (td * td).mean(-1) + obj.critic_l2(c_p)
-        # The actor's loss reaches the critic only through the action: the critic's head runs on
-        # detached weights and z_c, so one backward pass serves both losses without mixing them.
-        frozen = {k: v.detach() for k, v in nets.critic.head.params.items()}
-        actor_raw = -critic_head(frozen, z_c.detach(), actor(a_p, b.obs0)).mean(-1)
+        critic_raw = (td * td).mean(-1)
+        l2 = obj.critic_l2(c_p)
+        if l2 is not None:  # ddpg.critic_l2 = 0: no term (adding its zeros gave the same bits)
+            critic_raw = critic_raw + l2
+        # The actor's loss reaches the critic only through the action: the critic runs on detached
+        # weights (after_repr: its head on z_c, detached), so one backward pass serves both losses
+        # without mixing them.
+        if nets.stacked_reprs:
+            frozen = {k: v.detach() for k, v in nets.critic.head.params.items()}
+            actor_raw = -critic_head(frozen, z_c.detach(), actor(a_p, b.obs0)).mean(-1)
+        else:  # the action at the critic's input: the whole critic runs again on [s, mu(s)]
+            frozen = {k: v.detach() for k, v in c_p.items()}
+            actor_raw = -critic(frozen, b.obs0, actor(a_p, b.obs0)).mean(-1)
         critic_loss, actor_loss = obj.norm.main(critic_raw), obj.norm.main(actor_raw)
         joint_raw: dict[str, Tensor] = {}
         if cfg.aux.update == "joint" and obj.owners:
@@ -123,17 +132,22 @@ class AutogradPath:
 
     def _aux_terms(self, owners: list[Owner], b: TrainBatch) -> dict[str, Tensor]:
         nets, obj, n = self.nets, self.objective, len(owners)
-        p = _cat_params([nets.owner(o).params for o in owners], repr_keys(nets.critic.params))
         parts = [b.obs0] + [
             t
             for need, t in (("z1", b.obs1), ("zk", b.obsk), ("zk1", b.obsk1))
             if need in obj.needs and t is not None
         ]
         x = torch.cat(parts, 1) if len(parts) > 1 else parts[0]
-        z = representation(p, x.repeat(n, 1, 1) if n > 1 else x)
+        names = ["z0"] + [k for k in ("z1", "zk", "zk1") if k in obj.needs]
+        if nets.stacked_reprs:
+            p = _cat_params([nets.owner(o).params for o in owners], repr_keys(nets.critic.params))
+            z = representation(p, x.repeat(n, 1, 1) if n > 1 else x)
+        else:  # the critic's g reads [s, a]: one pass per owner (docs/fidelity.md)
+            z = torch.cat(
+                [representation(nets.owner(o).params, self._owner_input(o, x, names, b)) for o in owners]
+            )
         if not obj.trains_repr:
             z = z.detach()
-        names = ["z0"] + [k for k in ("z1", "zk", "zk1") if k in obj.needs]
         zs = dict(zip(names, z.split(b.obs0.shape[1], 1), strict=True))
         rep = (lambda t: t.repeat(n, *([1] * (t.dim() - 1)))) if n > 1 else (lambda t: t)
         act, actk, rew, rewk = (rep(t) for t in (b.act, b.actk, b.rew, b.rewk))
@@ -147,6 +161,15 @@ class AutogradPath:
             for o, v in zip(owners, loss(batch, self.cfg.aux.lam).chunk(n), strict=True):
                 out[f"{o}/{name}"] = v
         return out
+
+    def _owner_input(self, owner: Owner, x: Tensor, names: list[str], b: TrainBatch) -> Tensor:
+        """What ``owner``'s representation reads for the aux observations x (z0, z1, ... side by
+        side): s alone, or for a critic with the action at its input [s, a_t], a_t the action of
+        the observation's own transition (z0 and z1 with a_j, zk and zk1 with a_k)."""
+        if owner == "actor":
+            return x
+        acts = [b.act if name in ("z0", "z1") else b.actk for name in names]
+        return torch.cat([x, torch.cat(acts, 1) if len(acts) > 1 else acts[0]], -1)
 
     # --- gradients as the optimisers take them ------------------------------------------------
 

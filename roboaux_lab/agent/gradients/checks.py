@@ -13,8 +13,10 @@ their derivatives. Anything else would get wrong gradients without an error, so
   both on random parameters, so a changed activation, order or action entry point is caught.
 
 Config fields and what the manual path does with them: ``net.width``, ``net.depth``,
-``net.layer_norm`` implemented; ``aux.update = joint`` main step on autograd; losses without a
-closed form (predict) or with heads: aux step on autograd; the per-epoch diagnostics
+``net.layer_norm``, ``net.init`` (initial values only) implemented; ``net.critic_action = input``
+refused (the four representations no longer stack); ``ddpg.critic_l2 = 0`` skips the L2 term;
+``aux.update = joint`` main step on autograd; losses without a closed form (predict) or with
+heads: aux step on autograd; the per-epoch diagnostics
 (``loop.diag_every_epoch``) on autograd; every other field acts outside the gradients
 (optimisers, sampling, normaliser constants) and is shared by both paths.
 """
@@ -56,6 +58,9 @@ def _layout(net: NetConfig, head: list[str]) -> list[str]:
 
 def network_refusal(net: NetConfig) -> str | None:
     """None if the networks built for ``net`` are the ones the hand-written passes implement."""
+    if net.critic_action != "after_repr":
+        return (f"net.critic_action = {net.critic_action}: the hand-written passes implement the action "
+                "entering the critic after its representation")  # fmt: skip
     gens = [torch.Generator().manual_seed(i) for i in range(2)]
     a, c = init_actor(_OBS, _ACT, net, gens), init_critic(_OBS, _ACT, net, gens)
     for what, p, head in (("actor", a, ["pi"]), ("critic", c, ["q.h", "q.out"])):

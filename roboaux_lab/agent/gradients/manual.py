@@ -50,6 +50,7 @@ class ManualPath:
         # main() feeds the 4S pass [s', s, s, s'] and reads its rows in this order
         assert PackNets.REPR_ROWS == ("actor_t", "actor", "critic", "critic_t"), PackNets.REPR_ROWS
         self.cfg, self.nets, self.objective, self.optim = cfg, nets, objective, optim
+        assert nets.stacked_reprs, "the manual path needs the (4, S, P) representation bank (supports())"
         s = self.members = nets.members
         rshape = nets.actor.repr.shapes
         # the banks' rows as stacked parameters: [actor', actor, critic, critic'] representations,
@@ -118,7 +119,10 @@ class ManualPath:
             qq, h, c_h = bp.critic_head_fwd(self.critic_heads, inp.view(2 * s, 2 * n, -1))  # (2S, 2B)
             disc = torch.rsub(b.done, const(1.0, b.done)) * const(cfg.ddpg.gamma, b.done)
             td = qq[:s, :n] - torch.addcmul(b.rew, disc, qq[s:, :n])  # Q - (r + gamma (1 - d) Q')
-            critic_raw = (td * td).sum(-1) * const(1.0 / n, td) + self._l2_value()
+            critic_raw = (td * td).sum(-1) * const(1.0 / n, td)
+            l2 = self._l2_value()
+            if l2 is not None:  # ddpg.critic_l2 = 0: no term (adding its zeros gave the same bits)
+                critic_raw = critic_raw + l2
             actor_raw = qq[:s, n:].sum(-1) * const(-1.0 / n, qq)
             d_c, d_a = norm.main_slope(critic_raw), norm.main_slope(actor_raw)
 
@@ -155,13 +159,12 @@ class ManualPath:
             stats["train/q_mean"] = qq[:s, :n].sum(-1) * const(1.0 / n, qq)
         return MainResult(stats, flat_a, flat_c)
 
-    def _l2_value(self) -> Tensor:
+    def _l2_value(self) -> Tensor | None:
         total: Tensor | None = None
         for f, coef in self.l2:
             if coef is not None:
                 term = (f.flat * f.flat * coef).sum(1)
                 total = term if total is None else total + term
-        assert total is not None
         return total
 
     def _normalised(self, sets: list[FlatParams], flats: list[Tensor]) -> list[Tensor]:
