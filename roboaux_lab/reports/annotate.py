@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
 
 NOTE_COLOUR = "0.35"
 
@@ -16,7 +17,7 @@ def profile_note(fig: Figure, profile: str, extra: str = "") -> str:
         return text
     if fig.legends:
         legend = fig.legends[0]
-        legend.set_title(text, prop={"size": "small"})
+        legend.set_title(text, prop=FontProperties(size="small"))
         legend.get_title().set_color(NOTE_COLOUR)
     else:
         fig.suptitle(text, x=0.01, ha="left", fontsize="small", fontweight="normal", color=NOTE_COLOUR)

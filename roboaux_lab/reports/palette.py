@@ -81,6 +81,32 @@ def arm_palette(labels: Iterable[str]) -> dict[str, str]:
     return {label: out[label] for label in labels}
 
 
+DISTINCT = (
+    "#1f77b4",
+    "#d62728",
+    "#2ca02c",
+    "#ff7f0e",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#17becf",
+    "#bcbd22",
+    "#7f7f7f",
+)
+"""tab10 in its own order: neighbours contrast (EXTRA's hash order may put two browns side by side)."""
+
+
+def ordered_palette(labels: Iterable[str]) -> dict[str, str]:
+    """label -> colour: the thesis colour where a label has one, else the next of :data:`DISTINCT`
+    in the order given (``report profiles``: a study's arms, in file order, so stable per study)."""
+    labels = list(dict.fromkeys(labels))
+    free = [c for c in (*DISTINCT, *EXTRA) if c not in {FIXED[lab] for lab in labels if lab in FIXED}]
+    out = {}
+    for label in labels:
+        out[label] = FIXED[label] if label in FIXED else free.pop(0) if free else arm_colour(label)
+    return out
+
+
 def arm_order(labels: Iterable[str]) -> list[str]:
     """Labels in legend order: the thesis' arms first (no aux, tc, ... predict, all), then the rest sorted."""
     known = [*THESIS_ORDER, "all", "caus (actor)", "caus (critic)", "caus (both)"]

@@ -17,7 +17,7 @@ from roboaux_lab.reports.annotate import profile_note
 from roboaux_lab.reports.errors import ReportError
 from roboaux_lab.reports.figures import BAND_NOTES, MISSING_COLOUR, plot_curves, plot_missing, style, y_label
 from roboaux_lab.reports.make import Result, check_band, check_formats, save
-from roboaux_lab.reports.palette import arm_palette
+from roboaux_lab.reports.palette import ordered_palette
 from roboaux_lab.reports.profiles import ProfileCurves, profiles_frames
 from roboaux_lab.reports.roles import DEFAULT_KEY
 
@@ -32,7 +32,7 @@ def line_label(arm: str, profile: str) -> str:
 def profiles_figure(pc: ProfileCurves, ncols: int = 2) -> Figure:
     """Each env's arms under every profile: the same colour per arm, a line style per profile, the
     band as in the other figures. A profile with no runs in a panel says so, with its command."""
-    colours = arm_palette(pc.labels)
+    colours = ordered_palette(pc.labels)
     with style():
         n = max(len(pc.panels), 1)
         cols = max(1, min(ncols, n))

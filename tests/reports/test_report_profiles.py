@@ -120,3 +120,14 @@ def test_write_profiles_writes_the_file_and_says_what_it_drew(url: str, tmp_path
     assert [p.name for p in res.paths] == ["profiles-individual-losses.png", "profiles-individual-losses.svg"]
     assert all(p.stat().st_size > 10_000 for p in res.paths)
     assert "individual-losses@smoke+code" in res.detail and len(res.runs) == 24  # 12 thesis + 12 code runs
+
+
+def test_arms_without_a_thesis_colour_get_distinct_ones_in_file_order() -> None:
+    from roboaux_lab.reports.palette import DISTINCT, ordered_palette
+
+    labels = ["no aux", "actor", "critic", "both", "tc"]
+    colours = ordered_palette(labels)
+    assert (colours["no aux"], colours["tc"]) == (FIXED["no aux"], FIXED["tc"])
+    assert [colours[a] for a in ("actor", "critic", "both")] == list(DISTINCT[:3])
+    assert len(set(colours.values())) == len(labels)
+    assert ordered_palette([f"arm {i}" for i in range(30)]).keys() == {f"arm {i}" for i in range(30)}
