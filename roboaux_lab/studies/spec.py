@@ -29,9 +29,11 @@ Overrides are the dotted keys of :func:`roboaux_lab.config.config_keys`; nested 
 
 Everything is checked at load, before anything runs: unknown fields and wrong types, env ids
 (against gymnasium's registry, without building an env), duplicate seeds and arm labels, arms that
-would give the same jobs, and every arm resolved with :func:`roboaux_lab.config.make_config`, so
-unknown config keys, loss and normaliser names and out-of-range values fail here. Each error is a
-:class:`StudyError` that names the file, the field and the valid choices.
+would give the same jobs (but for an arm whose normaliser cannot act: it shares the ``none`` job),
+and every arm resolved with :func:`roboaux_lab.config.make_config`, so unknown config keys, loss
+and normaliser names and out-of-range values fail here. Each error is a :class:`StudyError` that
+names the file, the field and the valid choices. Command-line changes (``--budget``,
+``--profile``, ``--set``) are :func:`roboaux_lab.studies.overriding.with_overrides`.
 """
 
 from __future__ import annotations
