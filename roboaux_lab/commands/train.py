@@ -16,7 +16,7 @@ import typer
 from rich.console import Console
 
 from roboaux_lab.commands.errors import clean_errors
-from roboaux_lab.config import ConfigError, config_keys, make_config
+from roboaux_lab.config import PROFILES, ConfigError, config_keys, make_config
 from roboaux_lab.env_ids import env_spec
 from roboaux_lab.studies.spec import Arm, StudySpec
 
@@ -48,14 +48,18 @@ def train(
     apply: Annotated[
         str, typer.Option(help="Which representation the aux losses train: actor, critic, both.")
     ] = "both",
-    norm: Annotated[str, typer.Option(help="Normaliser: none, clip, initial, continuous.")] = "continuous",
+    norm: Annotated[
+        str | None,
+        typer.Option(help="Normaliser: none, clip, initial, continuous (default: the profile's; sb3: none)."),
+    ] = None,
     seed: Annotated[
         list[int] | None, typer.Option(help="Seed; repeat it to train several seeds as one pack.")
     ] = None,
     budget: Annotated[str, typer.Option(help="full (500 epochs), quick (50) or smoke (seconds).")] = "quick",
     epochs: Annotated[int | None, typer.Option(help="Override the budget's number of epochs.")] = None,
     profile: Annotated[
-        str, typer.Option(help="thesis (text, bugs fixed) or code (bug-compatible).")
+        str,
+        typer.Option(help="thesis (text, bugs fixed), code (bug-compatible) or sb3 (SB3 DDPG's algorithm)."),
     ] = "thesis",
     set_: Annotated[
         list[str] | None, typer.Option("--set", help="Any config key=value (repeatable).")
@@ -73,7 +77,7 @@ def train(
     overrides = {
         "aux.losses": [a for a in aux.split(",") if a],
         "aux.apply_to": apply,
-        "norm.name": norm,
+        "norm.name": norm if norm is not None else PROFILES.get(profile, {}).get("norm.name", "continuous"),
         **parse_sets(set_),
     }
     train_command(
