@@ -86,7 +86,8 @@ def test_continuous_main_only_with_main_losses() -> None:
     loss = t([4.0, -0.5])
     on = build("continuous", norm__main_losses=True)
     assert_close(on.main(loss), t([4 / (4 + 1e-5), -0.5 / (0.5 + 1e-5)]))
-    off = build("continuous", norm__main_losses=False)
+    # with aux losses to act on (without any, such a config is the none normaliser's job)
+    off = build("continuous", norm__main_losses=False, aux__losses=["tc"])
     assert_close(off.main(loss), loss)
     # aux terms are normalised either way
     assert_close(off.aux(loss, "critic/tc"), on.aux(loss, "critic/tc"))
