@@ -9,9 +9,10 @@
   actor, std = ``ddpg.action_noise_std``, one draw per member and step from the member's own
   torch generator, so a member's actions are the same alone or in a pack.
 
-``loop.warmup_actions = uniform`` replaces the warm-up cycles' actions by U(-1, 1) draws from the
-same generators (SB3 acts so before ``learning_starts``). The networks see observations through
-the running normaliser, or raw with ``ddpg.obs_norm = false``.
+``loop.warmup_actions = uniform`` replaces the warm-up cycles' policy by U(-1, 1) draws from the
+same generators (SB3 acts so before ``learning_starts``, its Gaussian action noise added and
+clipped). The networks see observations through the running normaliser, or raw with
+``ddpg.obs_norm = false``.
 """
 
 from __future__ import annotations
@@ -54,9 +55,10 @@ class Acting:
     def act(self, obs: np.ndarray, mean: np.ndarray, std: np.ndarray, warmup: bool) -> np.ndarray:
         """Every member's action (S, A) in [-1, 1] for its raw observation (S, D)."""
         if warmup and self.cfg.loop.warmup_actions == "uniform":
-            return np.stack([(torch.rand(self.act_dim, generator=g) * 2 - 1).numpy() for g in self.gens])
-        mu = self.policy.act(self.observe(obs, mean, std))
-        if not self.param:
+            mu = np.stack([(torch.rand(self.act_dim, generator=g) * 2 - 1).numpy() for g in self.gens])
+        else:
+            mu = self.policy.act(self.observe(obs, mean, std))
+        if not self.param:  # SB3 adds its action noise to the warm-up's random actions too
             eps = np.stack([torch.randn(self.act_dim, generator=g).numpy() for g in self.gens])
             mu = mu + eps * np.float32(self.cfg.ddpg.action_noise_std)
         return np.clip(mu, -1.0, 1.0)

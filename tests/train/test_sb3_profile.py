@@ -103,8 +103,12 @@ def test_uniform_warm_up_actions_come_from_each_member_s_generator() -> None:
     want = np.stack([(torch.rand(t.act_dim, generator=torch.Generator().set_state(s)) * 2 - 1).numpy()
                      for s in states])  # fmt: skip
     np.testing.assert_array_equal(got, want)
-    policy = tiny()  # the default: the warm-up acts with the perturbed policy
-    assert policy.loop.warmup_actions == "policy"
+    assert tiny().loop.warmup_actions == "policy"  # the default: the warm-up acts with the policy
+    t, acting = _acting(tiny(loop__warmup_actions="uniform", ddpg__exploration="gaussian"))
+    g = torch.Generator().set_state(t.gens[0].get_state())
+    got = acting.act(np.zeros((2, t.obs_dim), np.float32), mean, std, warmup=True)[0]
+    u = (torch.rand(t.act_dim, generator=g) * 2 - 1).numpy()  # as SB3: uniform, then its action noise
+    np.testing.assert_allclose(got, np.clip(u + 0.2 * torch.randn(t.act_dim, generator=g).numpy(), -1, 1))
 
 
 def test_without_observation_normalisation_the_networks_see_raw_observations() -> None:
