@@ -146,7 +146,7 @@ def report_all(
                 profile=profile,
             ),
         )
-    _try(report, "claims", partial(claims_report, db=db, reps=reps, seed=seed, out=out))
+    _try(report, "claims", partial(claims_report, db=db, profile=profile, reps=reps, seed=seed, out=out))
     report.index = write_index(report, out=out, db=db, key=key, band=band)
     return report
 
