@@ -1,0 +1,294 @@
+"""Every gradient path against autograd on the torch ops, on the jobs the study files run.
+
+Paths under test: ``manual`` on the fused C kernels (manual-c) and on the torch ops
+(manual-torch), and ``autograd`` with the fused LN + ReLU op (autograd-c); the reference is
+``autograd`` on the torch ops. Cases: every arm of every study file (studies/*.toml) under every
+profile of ``roboaux_lab.config.PROFILES``, resolved as ``roboaux study run --profile`` would,
+at the real sizes (width 64, depth 2, batch 64, the four envs' observation and action sizes),
+a pack of 1, and the all-four-losses arm on Humanoid as a pack of 3. Ids:
+study/arm/profile/env/path[/from-driver].
+
+1. One update from initialisation, every arm on each of the four envs' sizes: every optimiser's
+   flat gradient (the main step's actor and critic sets, the aux step's sets), set by set and
+   tensor by tensor.
+2. One update from the state of 300 updates (Adam's moments and step count non-zero, the
+   normaliser's constants), copied as a checkpoint holds it into a fresh agent on each path and
+   on the reference: the gradients, and the parameter steps. The driver (the path that ran the
+   300) is the job's own (manual-c; autograd-c for a profile on autograd) in the default run,
+   and each path under test itself in the ``slow`` run, which covers every env; the driver's
+   own next update must equal a fresh agent's given its state bit for bit (the copy is all an
+   update reads). Two trajectories 300 updates apart are not compared: Adam turns a near-zero
+   gradient into a step of +-lr whose sign is the rounding's, so they drift apart chaotically
+   (docs/fidelity.md; :func:`test_trajectories_drift_apart_as_the_docs_say` measures how far).
+3. Where the manual path refuses a config (``ManualPath.supports`` gives a reason: the ``sb3``
+   profile's action at the critic's input), building it raises that refusal, and the job as the
+   study resolves it trains on autograd.
+
+Tolerance. The paths evaluate the same float32 formulas in different orders (C loops, bmm, the
+fused op, autograd's kernels), so their gradients differ by rounding: sums over a batch of 64
+rows and 64 units, through LayerNorm's backward, which subtracts means and so cancels. Measured
+on the 2-core development machine (norm-relative, worst tensor of any case, any path): 4.4e-6
+at initialisation (the critic's output bias, a batch sum of TD errors), 4.8e-6 after 300
+updates, against a unit roundoff of 6e-8. GRAD_TOL = 5e-5 leaves 10x for other CPUs' rounding;
+a wrong sign, factor or term is far above it (a 1e-4 scaling of one LayerNorm gain's gradient
+fails every case). The error is norm-relative, not elementwise: gradients cross zero, where an
+elementwise relative error is unbounded; a tensor whose gradient is below FLOOR x its set's norm
+is measured on its set's scale. Parameter steps after 300 updates: Adam divides by sqrt(v),
+which enlarges the gradient's rounding where v is small: measured 2.7e-5, STEP_TOL = 3e-4. From
+initialisation the parameters are not compared: Adam's first step is lr x sign(g) per entry,
+so an entry whose sign is rounding moves by 2 lr on one path.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from typing import Any
+
+import path_equivalence_cases as pc
+import pytest
+from path_equivalence_cases import Case, GradPath
+from torch import Tensor
+
+from roboaux_lab.agent.gradients import GradientPathError
+from roboaux_lab.config import PROFILES
+from roboaux_lab.studies import load_study, study_files
+
+GRAD_TOL, FLOOR, STEP_TOL = 5e-5, 1e-3, 3e-4
+UPDATES = 300
+ENVS = list(pc.ENV_DIMS)
+FIRST = "HalfCheetah-v5"  # the default run's env for the 300-update cases
+
+
+def _first(cases: list[Case]) -> list[Any]:
+    return [pytest.param(case, name, id=f"{case.id}/{name}") for case in cases for name in pc.UNDER_TEST]
+
+
+def _job_path(case: Case) -> str:
+    """The path the job itself trains on: its ddpg.backprop, on the C kernels."""
+    if case.cfg.ddpg.backprop == "manual" and case.manual_refusal is None:
+        return "manual-c"
+    return "autograd-c"
+
+
+def _later(cases: list[Case], own: bool, *marks: Any) -> list[Any]:
+    """(case, path, driver: the path whose UPDATES updates make the state): each path its own
+    (``own``), else the job's path for every path."""
+    return [
+        pytest.param(case, name, driver, id=f"{case.id}/{name}/from-{driver}", marks=marks)
+        for case in cases
+        for name in pc.UNDER_TEST
+        for driver in [name if own else _job_path(case)]
+    ]
+
+
+ALL = pc.cases(envs=ENVS)
+PACKED = [c.packed(3) for c in ALL if c.id.startswith("joint-losses/all/") and c.id.endswith("/Humanoid")]
+ONE_STEP = ALL + PACKED
+LATER = _later([c for c in ALL if c.cfg.env.id == FIRST], False)
+_DEFAULT = {p.id for p in LATER}
+LATER_ALL = [p for p in _later(ALL, True, pytest.mark.slow) if p.id not in _DEFAULT]
+
+
+class Runs:
+    """Each computation once per module: cases with the same key (the config but its env id,
+    the sizes, the pack) share it, and so do the paths' one reference at initialisation."""
+
+    def __init__(self) -> None:
+        self.first: dict[tuple[Any, GradPath], pc.Step] = {}
+        self.states: dict[tuple[Any, str], tuple[list[Any], dict[str, Tensor], pc.Step]] = {}
+        self.later: dict[tuple[Any, str, GradPath], pc.Step] = {}
+        self.worst: dict[str, dict[str, tuple[float, str]]] = {}  # what the summary prints
+
+    def first_update(self, case: Case, path: GradPath) -> pc.Step:
+        key = (case.key, path)
+        if key not in self.first:
+            with pc.on_path(path[1]):
+                self.first[key] = pc.update(pc.agent(case, path[0]), pc.batch(case, 0))
+        return self.first[key]
+
+    def state(self, case: Case, driver: str) -> tuple[list[Any], dict[str, Tensor], pc.Step]:
+        """The full state after UPDATES updates on ``driver`` (member by member, as a
+        checkpoint holds it), the parameters then, and the driver's own next update."""
+        key = (case.key, driver)
+        if key not in self.states:
+            backprop, ops = pc.UNDER_TEST[driver]
+            with pc.on_path(ops):
+                ag = pc.agent(case, backprop)
+                pc.train(ag, case, UPDATES)
+                state = [ag.member_state(s) for s in range(case.members)]
+                before = pc.params(ag)
+                self.states[key] = (state, before, pc.update(ag, pc.batch(case, UPDATES)))
+        return self.states[key]
+
+    def next_update(self, case: Case, driver: str, path: GradPath) -> pc.Step:
+        """The next update on ``path`` of a fresh agent given the driver's state."""
+        key = (case.key, driver, path)
+        if key not in self.later:
+            state = self.state(case, driver)[0]
+            with pc.on_path(path[1]):
+                ag = pc.agent(case, path[0])
+                ag.load_member_states(state)
+                self.later[key] = pc.update(ag, pc.batch(case, UPDATES))
+        return self.later[key]
+
+    def note(self, what: str, path: str, errors: dict[str, float], case: Case) -> float:
+        where = max(errors, key=errors.__getitem__)
+        best = self.worst.setdefault(what, {}).get(path, (0.0, ""))
+        if errors[where] >= best[0]:
+            self.worst[what][path] = (errors[where], f"{case.id} {where}")
+        return errors[where]
+
+
+@pytest.fixture(scope="module")
+def runs() -> Iterator[Runs]:
+    r = Runs()
+    yield r
+    for what, paths in r.worst.items():  # shown with -s: the numbers the docstring quotes
+        for path, (err, where) in sorted(paths.items()):
+            print(f"\nworst {what} {path}: {err:.2e} at {where}")
+
+
+@pytest.fixture(scope="module")
+def no_c_kernels() -> bool:
+    return pc.c_kernels_missing()
+
+
+def _path(name: str, no_c_kernels: bool) -> GradPath:
+    path = pc.UNDER_TEST[name]
+    if path[1] == "c" and no_c_kernels:
+        pytest.skip("no C compiler: the kernels cannot be built here")
+    return path
+
+
+def _real_sizes(case: Case) -> None:
+    cfg = case.cfg
+    assert (cfg.net.width, cfg.net.depth, cfg.ddpg.batch_size) == (64, 2, 64), case.id
+    assert (case.obs, case.act) == pc.ENV_DIMS[cfg.env.id]
+
+
+def _refused(case: Case, path: GradPath) -> bool:
+    """Whether the manual path refuses the case; if so, checks the refusal and that the job
+    trains on autograd."""
+    why = case.manual_refusal
+    if path[0] != "manual" or why is None:
+        return False
+    with pc.on_path(path[1]):
+        with pytest.raises(GradientPathError, match=re.escape(why)):
+            pc.agent(case, "manual")
+        try:
+            job = pc.agent(case)  # the config the study resolves, on the path it names
+        except GradientPathError as e:
+            pytest.fail(f"{case.id}: the job would be refused at its start: {e}")
+    assert job.main_path is job.autograd and job.aux_path in (None, job.autograd)
+    return True
+
+
+def _assert_gradients(runs: Runs, what: str, name: str, case: Case, mine: pc.Step, ref: pc.Step) -> None:
+    assert mine.stats == ref.stats  # the same statistics reported
+    errors = pc.grad_errors(mine, ref, FLOOR)
+    runs.note(what, name, errors, case)
+    bad = {k: f"{v:.2e}" for k, v in errors.items() if v > GRAD_TOL}
+    assert not bad, f"{case.id} on {name}: norm-relative gradient errors above {GRAD_TOL}: {bad}"
+
+
+# --- the cases ----------------------------------------------------------------------------------
+
+
+def test_every_arm_of_every_study_under_every_profile_is_a_case() -> None:
+    assert {"thesis", "code"} <= set(PROFILES)
+    ids = {c.id for c in ONE_STEP}
+    files = study_files(pc.STUDIES)
+    assert len(files) >= 4
+    for path in files:
+        spec = load_study(path)
+        assert set(spec.envs) <= set(ENVS), spec.envs  # a new env needs its sizes in ENV_DIMS
+        for profile in PROFILES:
+            for env in ENVS:
+                for arm in spec.arms:
+                    assert f"{spec.name}/{pc.slug(arm.label)}/{profile}/{env.removesuffix('-v5')}" in ids
+    for case in ONE_STEP:
+        _real_sizes(case)
+    assert {c.members for c in ONE_STEP} == {1, 3}
+
+
+@pytest.mark.mujoco
+def test_the_env_sizes_are_gymnasiums() -> None:
+    from roboaux_lab.agent.envs import env_dims, make_env
+
+    for env_id, dims in pc.ENV_DIMS.items():
+        env = make_env(env_id)
+        assert env_dims(env) == dims, env_id
+        env.close()
+
+
+# --- 1. one update from initialisation ----------------------------------------------------------
+
+
+@pytest.mark.parametrize(("case", "name"), _first(ONE_STEP))
+def test_one_update_from_initialisation(case: Case, name: str, runs: Runs, no_c_kernels: bool) -> None:
+    path = _path(name, no_c_kernels)
+    _real_sizes(case)
+    if _refused(case, path):
+        return
+    mine, ref = runs.first_update(case, path), runs.first_update(case, pc.REFERENCE)
+    _assert_gradients(runs, "gradient at initialisation", name, case, mine, ref)
+
+
+# --- 2. one update from the state of 300 ----------------------------------------------------------
+
+
+@pytest.mark.parametrize(("case", "name", "driver"), LATER + LATER_ALL)
+def test_one_update_after_300(case: Case, name: str, driver: str, runs: Runs, no_c_kernels: bool) -> None:
+    path = _path(name, no_c_kernels)
+    _path(driver, no_c_kernels)
+    _real_sizes(case)
+    if _refused(case, path):
+        return
+    _, before, own = runs.state(case, driver)
+    mine = runs.next_update(case, driver, path)
+    if name == driver:  # the state copied is all an update reads: given it, a fresh agent continues exactly
+        assert pc.same(mine, own)
+    ref = runs.next_update(case, driver, pc.REFERENCE)
+    _assert_gradients(runs, "gradient after 300", name, case, mine, ref)
+    steps = pc.step_errors(mine, ref, before)
+    runs.note("parameter step after 300", name, steps, case)
+    bad = {k: f"{v:.2e}" for k, v in steps.items() if v > STEP_TOL}
+    assert not bad, f"{case.id} on {name}: parameter steps differ (norm-relative) above {STEP_TOL}: {bad}"
+
+
+# --- how far two trajectories drift apart (docs/fidelity.md) -------------------------------------
+
+DRIFT_AT = [*range(1, 31), UPDATES]
+DRIFT_EARLY = 2e-5
+"""docs/fidelity.md: manual and autograd stay within this over the first 30 updates (with caus)."""
+CAUS = [c for c in ALL if c.id.startswith("individual-losses/caus/") and c.cfg.ddpg.backprop == "manual"]
+
+
+def _drift(case: Case) -> dict[int, float]:
+    """manual-c against the reference, each its own trajectory on the same batches of the env's
+    own (random-action) transitions."""
+    return pc.drift(case, pc.env_batches(case), pc.UNDER_TEST["manual-c"], DRIFT_AT)
+
+
+@pytest.mark.mujoco
+def test_trajectories_drift_apart_as_the_docs_say(no_c_kernels: bool) -> None:
+    """Within DRIFT_EARLY for 30 updates, then apart as chaotic trajectories are: at 300
+    updates, HalfCheetah's measured 5.6e-2."""
+    _path("manual-c", no_c_kernels)
+    (case,) = [c for c in CAUS if c.id == "individual-losses/caus/thesis/HalfCheetah"]
+    d = _drift(case)
+    assert max(d[i] for i in range(1, 31)) <= DRIFT_EARLY
+    assert 1e-3 <= d[UPDATES] <= 0.3
+
+
+@pytest.mark.slow
+@pytest.mark.mujoco
+@pytest.mark.parametrize("case", CAUS, ids=lambda c: c.id)
+def test_trajectories_drift_on_every_env(case: Case, no_c_kernels: bool) -> None:
+    """The docs' range over the four envs, thesis and code: 1e-6 to 6e-2 at 300 updates."""
+    _path("manual-c", no_c_kernels)
+    d = _drift(case)
+    print(f"\ndrift {case.id}: first 30 {max(d[i] for i in range(1, 31)):.1e}, at {UPDATES} {d[UPDATES]:.1e}")
+    assert max(d[i] for i in range(1, 31)) <= DRIFT_EARLY
+    assert d[UPDATES] <= 0.3
