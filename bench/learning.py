@@ -214,7 +214,9 @@ def report(runs: list[Run], summary: dict[str, Any], seeds: list[int], steps: in
         lo, hi = sm.get("ci95", (float("nan"), float("nan")))
         mean = f"{sm.get('mean', float('nan')):,.0f} [{lo:,.0f}, {hi:,.0f}]"
         ratio = "-"
-        if "ratio_to_sb3" in sm:
+        if "ratio_to_sb3" in sm and min(sm["mean"], summary[SB3]["mean"]) <= 0:
+            ratio = "n/a (a mean <= 0)"
+        elif "ratio_to_sb3" in sm:
             rlo, rhi = sm["ratio_ci95"]
             ratio = f"{sm['ratio_to_sb3']:.2f} [{rlo:.2f}, {rhi:.2f}]"
         print(f"| {label[n]} | {' | '.join(cells)} | {mean} | {ratio} |")
