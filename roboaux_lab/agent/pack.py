@@ -36,7 +36,8 @@ class PackAgent:
         manual = cfg.ddpg.backprop == "manual"
         # Autograd runs the blocks' LN + ReLU as the fused C op where it can. As the manual path's
         # fallback it keeps the torch ops, so runs made before the op existed keep their bits.
-        op = fused.ln_relu if not manual and kernels.library() is not None else None
+        # Without LayerNorm there is nothing to fuse (and the job log says torch ops).
+        op = fused.ln_relu if not manual and cfg.net.layer_norm and kernels.library() is not None else None
         self.autograd = AutogradPath(*parts, fused=op)
         self.main_path: GradientPath = self.autograd
         self.aux_path: GradientPath | None = self.autograd if self.optim.aux is not None else None

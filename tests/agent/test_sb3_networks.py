@@ -82,8 +82,9 @@ def test_manual_path_refuses_the_action_at_the_input_and_the_sb3_profile_runs_au
         agent(tiny(net__critic_action="input"))  # manual, the default
     with pytest.raises(GradientPathError, match=r"net\.critic_action = input"):
         agent(tiny("sb3", ddpg__backprop="manual"))
-    assert agent(tiny("sb3")).gradients.startswith("main step: autograd")
-    assert agent(tiny("sb3", aux__losses=["caus"])).gradients.startswith("main and aux steps: autograd")
+    # the job log; without LayerNorm there is nothing for the fused op to run
+    assert agent(tiny("sb3")).gradients == "main step: autograd (torch ops); no separate aux step"
+    assert agent(tiny("sb3", aux__losses=["caus"])).gradients == "main and aux steps: autograd (torch ops)"
 
 
 def test_the_critic_s_aux_losses_read_s_with_the_transition_s_own_action() -> None:
