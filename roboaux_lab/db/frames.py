@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 from sqlalchemy import Connection, Select, Subquery, and_, func, select
 
+from roboaux_lab.config import RunConfig
 from roboaux_lab.db.engine import check_schema, display_name, make_engine, resolve_url
 from roboaux_lab.db.models import (
     NAN,
@@ -277,7 +278,12 @@ def runs(
     df["attempts"] = df["attempts"].fillna(0).astype("int64")
     if states is not None:
         df = df[df["state"].isin(_check_states(states))].reset_index(drop=True)
-    config = pd.DataFrame([dict(_flatten(json.loads(c))) for c in df.pop("config_json")], index=df.index)
+    # a stored config leaves out fields added later while they hold their default (the hash stays
+    # the same): those columns read as that default, not as missing
+    defaults = dict(_flatten(RunConfig().to_dict()))
+    config = pd.DataFrame(
+        [defaults | dict(_flatten(json.loads(c))) for c in df.pop("config_json")], index=df.index
+    )
     config = config[[c for c in sorted(config.columns) if c not in RUN_COLUMNS]]
     return pd.concat([df[RUN_COLUMNS], config], axis=1)
 

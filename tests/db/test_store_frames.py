@@ -66,6 +66,15 @@ def test_runs_flattens_config_and_reports_state(grid: RunStore) -> None:
     assert runs("g", db=grid.url, states=["pending"])["seed"].tolist() == [1]
 
 
+def test_runs_reads_fields_left_out_of_the_stored_config_as_their_default(store: RunStore) -> None:
+    # fields added after schema 1 are not stored while they hold their default (the hash stays)
+    store.add_jobs([make_cfg(0), make_cfg(1, **{"ddpg.exploration": "gaussian"})], "g", ["param", "gauss"])
+    df = runs("g", db=store.url)
+    by_arm = dict(zip(df["arm"], df["ddpg.exploration"], strict=True))
+    assert by_arm == {"param": "param", "gauss": "gaussian"}
+    assert df["ddpg.action_noise_std"].tolist() == [0.2, 0.2] and df["net.init"].tolist() == ["glorot"] * 2
+
+
 def test_final_scores_average_the_last_epochs(grid: RunStore) -> None:
     df = final_scores("g", key=KEY, last=2, db=grid.url)
     assert df[["arm", "seed", "score", "epochs", "last_epoch"]].values.tolist() == [
