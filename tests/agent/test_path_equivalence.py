@@ -28,21 +28,29 @@ Tolerance. The paths evaluate the same float32 formulas in different orders (C l
 fused op, autograd's kernels), so their gradients differ by rounding: sums over a batch of 64
 rows and 64 units, through LayerNorm's backward, which subtracts means and so cancels. Measured
 on the 2-core development machine (norm-relative, worst tensor of any case, any path): 4.4e-6
-at initialisation (the critic's output bias, a batch sum of TD errors), 4.8e-6 after 300
+at initialisation (the critic's output bias, a batch sum of TD errors), 4.9e-6 after 300
 updates, against a unit roundoff of 6e-8. GRAD_TOL = 5e-5 leaves 10x for other CPUs' rounding;
-a wrong sign, factor or term is far above it (a 1e-4 scaling of one LayerNorm gain's gradient
+a wrong sign, factor or term is far above it (a 1e-4 scaling of the LayerNorm gains' gradients
 fails every case). The error is norm-relative, not elementwise: gradients cross zero, where an
 elementwise relative error is unbounded; a tensor whose gradient is below FLOOR x its set's norm
 is measured on its set's scale. Parameter steps after 300 updates: Adam divides by sqrt(v),
-which enlarges the gradient's rounding where v is small: measured 2.7e-5, STEP_TOL = 3e-4. From
-initialisation the parameters are not compared: Adam's first step is lr x sign(g) per entry,
-so an entry whose sign is rounding moves by 2 lr on one path.
+which enlarges the gradient's rounding where v is small: measured up to 2.7e-5, STEP_TOL =
+3e-4. From initialisation the parameters are not compared: Adam's first step is lr x sign(g)
+per entry, so an entry whose sign is rounding moves by 2 lr on one path.
+
+ReLU kinks. The gradient is discontinuous where a ReLU's input is 0, and an input within
+rounding of 0 can fall on the other side on one path. Seen once in the ~1,500 cases of the full
+run: individual-losses/predict/thesis/Ant, from manual-c's state, batch 300 (the critic head's
+unit 16 of row 24 is 4.9e-8 on the C kernels, 0.0 on the torch ops; float64 sides with the C
+kernels), which moved the critic's gradient by 3-8%. A case over the tolerance is therefore
+measured again on RETRIES more batches from the same state and fails if any of them is over it
+too: a wrong formula is wrong on every batch, a kink does not repeat.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import path_equivalence_cases as pc
@@ -56,6 +64,7 @@ from roboaux_lab.studies import load_study, study_files
 
 GRAD_TOL, FLOOR, STEP_TOL = 5e-5, 1e-3, 3e-4
 UPDATES = 300
+RETRIES = 2
 ENVS = list(pc.ENV_DIMS)
 FIRST = "HalfCheetah-v5"  # the default run's env for the 300-update cases
 
@@ -95,16 +104,18 @@ class Runs:
     the sizes, the pack) share it, and so do the paths' one reference at initialisation."""
 
     def __init__(self) -> None:
-        self.first: dict[tuple[Any, GradPath], pc.Step] = {}
+        self.first: dict[tuple[Any, GradPath, int], pc.Step] = {}
         self.states: dict[tuple[Any, str], tuple[list[Any], dict[str, Tensor], pc.Step]] = {}
-        self.later: dict[tuple[Any, str, GradPath], pc.Step] = {}
+        self.later: dict[tuple[Any, str, GradPath, int], pc.Step] = {}
         self.worst: dict[str, dict[str, tuple[float, str]]] = {}  # what the summary prints
+        self.kinks: list[str] = []
 
-    def first_update(self, case: Case, path: GradPath) -> pc.Step:
-        key = (case.key, path)
+    def first_update(self, case: Case, path: GradPath, index: int = 0) -> pc.Step:
+        """The first update on ``path`` of a fresh agent, on batch ``index``."""
+        key = (case.key, path, index)
         if key not in self.first:
             with pc.on_path(path[1]):
-                self.first[key] = pc.update(pc.agent(case, path[0]), pc.batch(case, 0))
+                self.first[key] = pc.update(pc.agent(case, path[0]), pc.batch(case, index))
         return self.first[key]
 
     def state(self, case: Case, driver: str) -> tuple[list[Any], dict[str, Tensor], pc.Step]:
@@ -121,15 +132,16 @@ class Runs:
                 self.states[key] = (state, before, pc.update(ag, pc.batch(case, UPDATES)))
         return self.states[key]
 
-    def next_update(self, case: Case, driver: str, path: GradPath) -> pc.Step:
-        """The next update on ``path`` of a fresh agent given the driver's state."""
-        key = (case.key, driver, path)
+    def next_update(self, case: Case, driver: str, path: GradPath, index: int = UPDATES) -> pc.Step:
+        """The next update on ``path`` of a fresh agent given the driver's state, on batch
+        ``index``."""
+        key = (case.key, driver, path, index)
         if key not in self.later:
             state = self.state(case, driver)[0]
             with pc.on_path(path[1]):
                 ag = pc.agent(case, path[0])
                 ag.load_member_states(state)
-                self.later[key] = pc.update(ag, pc.batch(case, UPDATES))
+                self.later[key] = pc.update(ag, pc.batch(case, index))
         return self.later[key]
 
     def note(self, what: str, path: str, errors: dict[str, float], case: Case) -> float:
@@ -147,6 +159,8 @@ def runs() -> Iterator[Runs]:
     for what, paths in r.worst.items():  # shown with -s: the numbers the docstring quotes
         for path, (err, where) in sorted(paths.items()):
             print(f"\nworst {what} {path}: {err:.2e} at {where}")
+    for kink in r.kinks:
+        print(f"\nover the tolerance on one batch only (a ReLU kink): {kink}")
 
 
 @pytest.fixture(scope="module")
@@ -184,12 +198,43 @@ def _refused(case: Case, path: GradPath) -> bool:
     return True
 
 
-def _assert_gradients(runs: Runs, what: str, name: str, case: Case, mine: pc.Step, ref: pc.Step) -> None:
+Errors = dict[str, tuple[float, float]]
+"""{what: (error, its tolerance)}."""
+
+
+def _errors(mine: pc.Step, ref: pc.Step, before: dict[str, Tensor] | None = None) -> Errors:
+    """Every gradient's error against GRAD_TOL; with ``before``, every parameter step's against
+    STEP_TOL."""
     assert mine.stats == ref.stats  # the same statistics reported
-    errors = pc.grad_errors(mine, ref, FLOOR)
-    runs.note(what, name, errors, case)
-    bad = {k: f"{v:.2e}" for k, v in errors.items() if v > GRAD_TOL}
-    assert not bad, f"{case.id} on {name}: norm-relative gradient errors above {GRAD_TOL}: {bad}"
+    out = {k: (v, GRAD_TOL) for k, v in pc.grad_errors(mine, ref, FLOOR).items()}
+    if before is not None:
+        out |= {f"step:{k}": (v, STEP_TOL) for k, v in pc.step_errors(mine, ref, before).items()}
+    return out
+
+
+def _over(errors: Errors) -> dict[str, str]:
+    return {k: f"{e:.2e} > {t}" for k, (e, t) in errors.items() if e > t}
+
+
+def _check(
+    runs: Runs, what: str, name: str, case: Case, measure: Callable[[int], Errors], index: int
+) -> None:
+    """Every error within its tolerance on batch ``index``, or else on each of the RETRIES
+    batches after it (a ReLU kink: the module's docstring)."""
+    errors = measure(index)
+    first = _over(errors)
+    if first:
+        for i in range(index + 1, index + 1 + RETRIES):
+            errors = measure(i)
+            again = _over(errors)
+            assert not again, (
+                f"{case.id} on {name}: over the tolerance on batch {index} ({first}) and {i} ({again})"
+            )
+        runs.kinks.append(f"{case.id} on {name}, batch {index}: {first}")
+    for kind in ("gradient", "step"):
+        part = {k: e for k, (e, _) in errors.items() if k.startswith("step:") == (kind == "step")}
+        if part:
+            runs.note(f"{kind} {what}", name, part, case)
 
 
 # --- the cases ----------------------------------------------------------------------------------
@@ -231,8 +276,11 @@ def test_one_update_from_initialisation(case: Case, name: str, runs: Runs, no_c_
     _real_sizes(case)
     if _refused(case, path):
         return
-    mine, ref = runs.first_update(case, path), runs.first_update(case, pc.REFERENCE)
-    _assert_gradients(runs, "gradient at initialisation", name, case, mine, ref)
+
+    def measure(i: int) -> Errors:
+        return _errors(runs.first_update(case, path, i), runs.first_update(case, pc.REFERENCE, i))
+
+    _check(runs, "at initialisation", name, case, measure, 0)
 
 
 # --- 2. one update from the state of 300 ----------------------------------------------------------
@@ -249,12 +297,12 @@ def test_one_update_after_300(case: Case, name: str, driver: str, runs: Runs, no
     mine = runs.next_update(case, driver, path)
     if name == driver:  # the state copied is all an update reads: given it, a fresh agent continues exactly
         assert pc.same(mine, own)
-    ref = runs.next_update(case, driver, pc.REFERENCE)
-    _assert_gradients(runs, "gradient after 300", name, case, mine, ref)
-    steps = pc.step_errors(mine, ref, before)
-    runs.note("parameter step after 300", name, steps, case)
-    bad = {k: f"{v:.2e}" for k, v in steps.items() if v > STEP_TOL}
-    assert not bad, f"{case.id} on {name}: parameter steps differ (norm-relative) above {STEP_TOL}: {bad}"
+
+    def measure(i: int) -> Errors:
+        ref = runs.next_update(case, driver, pc.REFERENCE, i)
+        return _errors(runs.next_update(case, driver, path, i), ref, before)
+
+    _check(runs, "after 300", name, case, measure, UPDATES)
 
 
 # --- how far two trajectories drift apart (docs/fidelity.md) -------------------------------------
