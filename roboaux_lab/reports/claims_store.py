@@ -7,15 +7,13 @@ store made with other labels, by the label each run's stored config gives (:data
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from roboaux_lab.reports import roles
+from roboaux_lab.reports import loading, roles
 
 DEFAULT_PROFILE = "thesis"
 FILE_BUDGET = "full"
@@ -72,18 +70,10 @@ class StudyRuns:
 def family(study: str, every: pd.DataFrame) -> pd.DataFrame:
     """The runs stored under ``study`` or a variant of it (``@BUDGET``, ``+PROFILE``), without those
     whose base was changed (``NAME[key=value]``: another config, never averaged in)."""
-    names = every["study"].astype(str)
-    mine = (names == study) | names.str.startswith((f"{study}@", f"{study}+"))
-    return every[mine & ~names.str.contains("[", regex=False)]
+    from roboaux_lab.studies.store_names import parse_store_name
 
-
-def _spec(db: str | None, name: str) -> dict[str, Any]:
-    from roboaux_lab.db import RunStore
-
-    with RunStore(db) as store:
-        record = store.get_study(name)
-    spec = json.loads(record.spec_json) if record is not None and record.spec_json else {}
-    return spec if isinstance(spec, dict) else {}
+    parts = every["study"].fillna("").astype(str).map(parse_store_name)
+    return every[parts.map(lambda p: p.study == study and not p.sets).astype(bool)]
 
 
 def _budget(runs: pd.DataFrame, budget: str | None) -> str | None:
@@ -119,7 +109,7 @@ def study_runs(
         return StudyRuns(study, None, chosen, read, other_profiles=others)
     names = runs["study"].astype(str).value_counts().sort_index()
     name = str(names.idxmax())
-    spec = _spec(db, name)
+    spec = loading.stored_spec(name, db) or {}
     seeds = len(spec["seeds"]) if isinstance(spec.get("seeds"), list) else None
     scores = pd.concat([final_scores(study=n, key=roles.DEFAULT_KEY, last=last, db=db) for n in names.index])
     scores = scores[scores["job"].isin(runs["job"])].drop_duplicates("job").set_index("job")["score"]
