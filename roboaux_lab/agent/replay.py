@@ -113,17 +113,22 @@ class PackReplay:
         *,
         legacy_range: bool,
         cross_episodes: bool,
+        members: slice | None = None,
     ) -> Sample:
         """j uniform over stored transitions (the newest excluded: its s_{t+1} is not stored
         yet), k = j + U{pair_min..pair_max}; a pair is valid when k is stored too and, unless
         ``cross_episodes``, in j's episode. ``legacy_range``: the code's sampletwice,
         j ~ U[1, N - pair_max - 2], so every pair is valid and the newest ~200 never drawn.
+        ``members``: the pack rows [a, b) that ``rngs`` belong to (default: every row); the
+        indices are theirs, (b - a, B), and only their generators are consumed.
         """
+        sl = self._rows(members, len(rngs))
+        count, episode = self.count[sl], self.episode[sl]
         m = len(rngs)
         u = np.empty((m, 2, batch))
         for s, rng in enumerate(rngs):  # one draw per member from its own stream: j, then offset
             rng.random(out=u[s])
-        n = np.minimum(self.count, self.capacity)
+        n = np.minimum(count, self.capacity)
         legacy = legacy_range & (n - pair_max - 2 >= 1)
         lo = np.where(legacy, 1, 0)[:, None]
         span = np.where(legacy, n - pair_max - 2, np.maximum(n - 1, 1))[:, None]
@@ -134,25 +139,37 @@ class PackReplay:
         last = (n - 2)[:, None]
         valid = k <= last
         k = np.minimum(k, np.maximum(last, 0))
-        start = (self.count - n)[:, None]
+        start = (count - n)[:, None]
         pj, pk = (start + j) % self.capacity, (start + k) % self.capacity
         if not cross_episodes:
             rows = np.arange(m)[:, None]
-            valid &= self.episode[rows, pj] == self.episode[rows, pk]
+            valid &= episode[rows, pj] == episode[rows, pk]
         return Sample(pj, pk, valid)
 
-    def sample_plain(self, rngs: list[np.random.Generator], batch: int) -> np.ndarray:
-        """Physical indices (S, B) of a uniform batch (the noise adaptation's memory.sample)."""
+    def _rows(self, members: slice | None, m: int) -> slice:
+        """The selected members as a step-1 slice, checked against the number of generators."""
+        r = range(len(self.count))[members if members is not None else slice(None)]
+        if r.step != 1 or len(r) != m:
+            raise ValueError(f"{m} generators for replay members {members} (a contiguous slice)")
+        return slice(r.start, r.stop)
+
+    def sample_plain(
+        self, rngs: list[np.random.Generator], batch: int, members: slice | None = None
+    ) -> np.ndarray:
+        """Physical indices (S, B) of a uniform batch (the noise adaptation's memory.sample);
+        ``members`` as in :meth:`sample`."""
+        a = self._rows(members, len(rngs)).start
         return np.stack(
             [
-                self._physical(s, rng.integers(0, max(self.size(s) - 1, 1), size=batch))
+                self._physical(a + s, rng.integers(0, max(self.size(a + s) - 1, 1), size=batch))
                 for s, rng in enumerate(rngs)
             ]
         )
 
-    def next_obs(self, idx: np.ndarray) -> np.ndarray:
-        """s_{t+1} for physical indices (S, B) -> (S, B, D)."""
-        rows = np.arange(idx.shape[0])[:, None]
+    def next_obs(self, idx: np.ndarray, members: slice | None = None) -> np.ndarray:
+        """s_{t+1} for physical indices (S, B) of members [a, b) (default: rows 0..S-1) -> (S, B, D)."""
+        sl = slice(0, idx.shape[0]) if members is None else self._rows(members, idx.shape[0])
+        rows = np.arange(sl.start, sl.stop)[:, None]
         out = self.obs[rows, (idx + 1) % self.capacity]
         f = self.fidx[rows, idx]
         ended = f >= 0

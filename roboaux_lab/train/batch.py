@@ -31,22 +31,27 @@ class CycleBatches:
         self.norm = norm
         self.rows = np.arange(len(rngs))[:, None]  # one row per member
 
-    def train(self, batch_size: int) -> TrainBatch:
-        """An update's batch; with paired losses also the second transitions k and their mask."""
-        cfg, rp, rows = self.cfg, self.replay, self.rows
+    def train(self, batch_size: int, members: slice | None = None) -> TrainBatch:
+        """An update's batch; with paired losses also the second transitions k and their mask.
+        ``members`` [a, b): only those members' batches (b - a rows), drawn with only their
+        generators, from their replay rows, normalised with their statistics."""
+        cfg, rp = self.cfg, self.replay
+        sl = slice(None) if members is None else members
+        rows = self.rows[sl]
         sample = rp.sample(
-            self.rngs,
+            self.rngs[sl],
             batch_size,
             cfg.aux.pair_min,
             cfg.aux.pair_max,
             legacy_range=cfg.fidelity.legacy_pair_range,
             cross_episodes=not cfg.fidelity.pairs_same_episode,
+            members=members,
         )
         j, k = sample.j, sample.k
-        parts = [rp.obs[rows, j], rp.next_obs(j)]
+        parts = [rp.obs[rows, j], rp.next_obs(j, members)]
         if self.pairs:
-            parts += [rp.obs[rows, k], rp.next_obs(k)]
-        x = self._seen(torch.from_numpy(np.concatenate(parts, 1)))
+            parts += [rp.obs[rows, k], rp.next_obs(k, members)]
+        x = self._seen(torch.from_numpy(np.concatenate(parts, 1)), sl)
         xs = x.split(batch_size, 1)
         done = done_flags(rp.term[rows, j], rp.trunc[rows, j], cfg.fidelity.timeout_is_terminal)
         return TrainBatch(
@@ -63,13 +68,14 @@ class CycleBatches:
             obs_all=x,
         )
 
-    def observations(self, batch_size: int) -> Tensor:
+    def observations(self, batch_size: int, members: slice | None = None) -> Tensor:
         """Normalised observations only, (S, B, D): what the parameter-noise adaptation compares."""
-        idx = self.replay.sample_plain(self.rngs, batch_size)
-        return self._seen(torch.from_numpy(self.replay.obs[self.rows, idx]))
+        sl = slice(None) if members is None else members
+        idx = self.replay.sample_plain(self.rngs[sl], batch_size, members)
+        return self._seen(torch.from_numpy(self.replay.obs[self.rows[sl], idx]), sl)
 
-    def _seen(self, obs: Tensor) -> Tensor:
+    def _seen(self, obs: Tensor, members: slice) -> Tensor:
         """Raw observations as the networks see them (normalised and clipped, or raw)."""
         if self.norm is None:
             return obs
-        return normalise(obs, self.norm[0], self.norm[1], self.cfg.ddpg.obs_clip)
+        return normalise(obs, self.norm[0][members], self.norm[1][members], self.cfg.ddpg.obs_clip)
