@@ -143,10 +143,13 @@ def show(
     """Arms x envs x seeds, the job count and an estimated cost."""
     from roboaux_lab.commands import study_output
     from roboaux_lab.studies import estimate, expand
+    from roboaux_lab.studies.packs import plan_packs
 
     spec = load(name, env, seeds, budget, studies_dir, profile, set_)
     jobs = expand(spec)
-    Console().print(study_output.show(spec, jobs, estimate(jobs, workers, _pack(jobs, workers, pack))))
+    size = _pack(jobs, workers, pack)
+    packs = plan_packs(jobs, {j.pack_key: size for j in jobs})
+    Console().print(study_output.show(spec, jobs, estimate(packs, workers)))
 
 
 @study_app.command()
@@ -169,6 +172,7 @@ def plan(
     from roboaux_lab.db import RunStore
     from roboaux_lab.runner.jobs import job_views, runnable_packs
     from roboaux_lab.studies import estimate, expand
+    from roboaux_lab.studies.packs import plan_packs
 
     spec = load(name, env, seeds, budget, studies_dir, profile, set_)
     jobs, url = expand(spec), _url(db)
@@ -185,7 +189,7 @@ def plan(
             "the old version stay in the store under this study"
         )
     console.print(study_output.plan_table(views, retries, [a.label for a in spec.arms]))
-    cost = estimate(todo, workers, size) if todo else None
+    cost = estimate(plan_packs(todo, {j.pack_key: size for j in todo}), workers) if todo else None
     console.print(study_output.plan_summary(views, retries, runnable_packs(views, size, retries), size, cost))
 
 

@@ -16,7 +16,7 @@ from rich.text import Text
 
 from roboaux_lab.db import RunStore, StoreError
 from roboaux_lab.runner.jobs import PLAN_COLUMNS, JobView, RunningView, counts, eta_seconds, last_error
-from roboaux_lab.studies.cost import DEFAULT_RATE, RATES, Cost, format_duration, format_steps
+from roboaux_lab.studies.cost import Cost, format_duration, format_steps
 from roboaux_lab.studies.expand import JobSpec, cells, expand
 from roboaux_lab.studies.spec import StudySpec
 
@@ -51,11 +51,15 @@ def list_table(rows: Sequence[tuple[Path, StudySpec | Exception]]) -> Renderable
 
 
 def cost_line(cost: Cost) -> str:
-    rates = sorted({f"{k.removesuffix('-v5')} {v:.0f}" for k, v in RATES.items()})
+    envs = dict.fromkeys(env for env, _ in cost.packs)
+    rates = ", ".join(
+        f"{e.removesuffix('-v5')} {cost.rates.member_epoch_seconds(e):.1f} ({cost.rates.source(e)})"
+        for e in envs
+    )
     return (
-        f"cost: {format_steps(cost.env_steps)} env steps in {cost.jobs} jobs; estimated time "
-        f"~{format_duration(cost.seconds)} on {cost.workers} workers with packs of up to {cost.pack} "
-        f"(a rough estimate, at {', '.join(rates)} (other envs {DEFAULT_RATE:.0f}) env steps/s per job)"
+        f"cost: {format_steps(cost.env_steps)} env steps in {cost.jobs} jobs, {len(cost.packs)} packs; "
+        f"estimated time ~{format_duration(cost.seconds)} on {cost.workers} workers "
+        f"(at {rates} s per member-epoch of the full config)"
     )
 
 

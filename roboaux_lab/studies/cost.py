@@ -1,23 +1,70 @@
-"""A rough cost estimate for ``study show`` and ``study plan``: env steps, and a time from per-env rates.
+"""The cost estimate of ``study show`` and ``study plan``: env steps, and a wall time from per-env rates.
 
-The rates are training env steps per second *per job*, for a pack of 3 seeds in one worker on one
-CPU thread, under the full schedule (100 env steps then 50 updates per cycle), measured on a 2-core
-development machine (torch 2.13 CPU). They are an estimate: the machine, the pack size, the aux
-losses and evaluation episodes all move them.
+A rate is the seconds one pack member costs per epoch of the full config (20 cycles x 100 env steps
+and their updates, evaluation and checkpoints included), in a mixed pack on one CPU thread with 2
+workers busy. The table below is the fallback: ``study show|plan`` use the rates measured in the
+store (:func:`roboaux_lab.db.member_epoch_rates`) for the envs it has finished epochs of. A pack
+costs :data:`PACK_START_S` plus the sum of its members' costs (jobs of one pack share env and
+schedule), and the wall time is the claim order's packs scheduled greedily over the workers
+(:func:`schedule`), as the runner pulls them.
 """
 
 from __future__ import annotations
 
+import heapq
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from roboaux_lab.studies.expand import JobSpec
 
-RATES = {"HalfCheetah-v5": 320.0, "Ant-v5": 230.0, "Humanoid-v5": 175.0, "HumanoidStandup-v5": 145.0}
-DEFAULT_RATE = 250.0
-PACK_OVERHEAD_S = 5.0
-"""Starting a worker process (imports, envs) and its claim, per pack."""
+MEMBER_EPOCH_S = {"Ant-v5": 2.1, "HalfCheetah-v5": 1.1, "Humanoid-v5": 2.9, "HumanoidStandup-v5": 3.9}
+"""Seconds per member-epoch at the full config, by env (issue 12's probe: packs of 3, 2 workers)."""
+DEFAULT_MEMBER_EPOCH_S = 2.5
+"""For envs the table lacks."""
+PACK_START_S = 5.0
+"""Starting a worker process (imports, envs), its claim and, on resume, loading its checkpoints."""
+FULL_EPOCH_STEPS = 20 * 100
+"""Training env steps of one epoch of the full config (cycles x rollout steps): the table's unit."""
+
+
+def table_step_seconds(env: str) -> float:
+    """The table's seconds per member env step of ``env``."""
+    return MEMBER_EPOCH_S.get(env, DEFAULT_MEMBER_EPOCH_S) / FULL_EPOCH_STEPS
+
+
+@dataclass(frozen=True, slots=True)
+class Rates:
+    """Seconds per member env step, by env: measured ones where given, else the table's."""
+
+    measured: Mapping[str, float]
+    """env -> seconds per member env step, from the store."""
+
+    def step_seconds(self, env: str) -> float:
+        return self.measured.get(env, table_step_seconds(env))
+
+    def member_epoch_seconds(self, env: str) -> float:
+        """Seconds per member-epoch of the full config, as the table states them."""
+        return self.step_seconds(env) * FULL_EPOCH_STEPS
+
+    def source(self, env: str) -> str:
+        return "store" if env in self.measured else "table"
+
+
+TABLE = Rates({})
+
+
+def pack_seconds(pack: Sequence[JobSpec], rates: Rates = TABLE) -> float:
+    """The time one worker takes to train ``pack``: a start, then every member's epochs."""
+    return PACK_START_S + sum(j.env_steps * rates.step_seconds(j.env) for j in pack)
+
+
+def schedule(durations: Sequence[float], workers: int) -> float:
+    """Wall time when each job, in order, starts on the first worker that is free."""
+    free = [0.0] * max(workers, 1)
+    for d in durations:
+        heapq.heapreplace(free, free[0] + d)
+    return max(free)
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,20 +73,17 @@ class Cost:
     env_steps: int
     seconds: float
     workers: int
-    pack: int
+    packs: tuple[tuple[str, int], ...]
+    """(env, members) of each pack, in claim order."""
+    rates: Rates
 
 
-def estimate(jobs: Sequence[JobSpec], workers: int, pack: int) -> Cost:
-    """Env steps in total and an estimated wall time on ``workers`` workers with packs of ``pack``."""
-    steps = sum(j.env_steps for j in jobs)
-    job_seconds = sum(j.env_steps / RATES.get(j.env, DEFAULT_RATE) for j in jobs)
-    per_pack: dict[str, int] = {}
-    for j in jobs:
-        per_pack[j.pack_key] = per_pack.get(j.pack_key, 0) + 1
-    packs = sum(math.ceil(n / max(pack, 1)) for n in per_pack.values())
-    together = max(workers, 1) * max(1, min(pack, max(per_pack.values(), default=1)))
-    seconds = job_seconds / together + packs * PACK_OVERHEAD_S / max(workers, 1)
-    return Cost(len(jobs), steps, seconds, workers, pack)
+def estimate(packs: Sequence[Sequence[JobSpec]], workers: int, rates: Rates = TABLE) -> Cost:
+    """Env steps in total and the wall time of ``packs`` (in claim order) on ``workers`` workers."""
+    jobs = [j for p in packs for j in p]
+    seconds = schedule([pack_seconds(p, rates) for p in packs], workers)
+    shapes = tuple((p[0].env, len(p)) for p in packs if p)
+    return Cost(len(jobs), sum(j.env_steps for j in jobs), seconds, workers, shapes, rates)
 
 
 def format_duration(seconds: float) -> str:

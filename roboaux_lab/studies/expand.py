@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 
-from roboaux_lab.config import RunConfig, make_config
+from roboaux_lab.config import RunConfig, make_config, pack_key
 from roboaux_lab.studies.spec import StudySpec
 
 
@@ -30,7 +30,8 @@ class JobSpec:
     hash: str
     """The config hash: the job's identity in the store (shared by every study that asks for it)."""
     pack_key: str
-    """The hash of the config without its seed: jobs with equal keys can train as one pack."""
+    """:func:`roboaux_lab.config.pack_key`: jobs with equal keys (they differ only in seed and
+    aux-step fields) can train as one pack (:func:`roboaux_lab.studies.packs.plan_packs`)."""
     also: tuple[str, ...] = ()
     """Labels of later arms that resolve to this same job (e.g. "initial, no aux")."""
 
@@ -66,9 +67,7 @@ def expand(spec: StudySpec) -> list[JobSpec]:
                     jobs[where[h]] = replace(first, also=(*first.also, arm.label))
                     continue
                 where[h] = len(jobs)
-                jobs.append(
-                    JobSpec(len(jobs), env, arm.label, seed, cfg, h, cfg.without_seed().config_hash())
-                )
+                jobs.append(JobSpec(len(jobs), env, arm.label, seed, cfg, h, pack_key(cfg)))
     return jobs
 
 

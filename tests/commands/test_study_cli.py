@@ -39,7 +39,7 @@ def test_show_gives_the_grid_the_job_count_and_an_estimated_cost() -> None:
     assert code == 0, out
     assert "6 arms x 4 envs x 3 seeds = 72 jobs" in out
     assert "500 epochs x 20 cycles x 100 steps = 1,000,000 env steps per job" in out
-    assert "cost: 72.0M env steps in 72 jobs; estimated time ~" in out and "rough estimate" in out
+    assert "cost: 72.0M env steps in 72 jobs, 24 packs; estimated time ~" in out and "(table)" in out
     assert re.search(r'\n\s*caus\s+aux.losses = \["caus"\]', out)
 
 

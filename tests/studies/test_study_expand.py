@@ -9,6 +9,7 @@ from study_helpers import REPO_STUDIES, THESIS_STUDIES
 
 from roboaux_lab.agent.envs import THESIS_ENVS
 from roboaux_lab.studies import JobSpec, cells, estimate, expand, load_study, with_overrides
+from roboaux_lab.studies.packs import plan_packs
 
 COUNTS = {"actor-critic": 4, "individual-losses": 72, "joint-losses": 24, "normalisers": 7}
 FIGURES = {
@@ -59,10 +60,10 @@ def test_individual_losses_is_four_envs_by_six_arms_by_three_seeds_env_major() -
         "predict": ("predict",),
     }
     assert all(j.config.env.id == j.env and j.config.seed == j.seed for j in jobs)
-    # seeds of one (env, arm) share a pack key; different cells do not
-    keys = {(j.env, j.arm): j.pack_key for j in jobs}
-    assert len(set(keys.values())) == 24
-    assert all(j.pack_key == keys[(j.env, j.arm)] for j in jobs)
+    # every job of an env shares one pack key (the arms differ only in aux-step fields); envs do not
+    keys = {j.env: j.pack_key for j in jobs}
+    assert len(set(keys.values())) == 4
+    assert all(j.pack_key == keys[j.env] for j in jobs)
     assert list(cells(jobs)) == list(itertools.product(THESIS_ENVS, arms))
 
 
@@ -111,7 +112,8 @@ def test_command_line_overrides_change_the_grid_and_the_store_name() -> None:
 
 def test_the_cost_estimate_counts_env_steps() -> None:
     jobs = _jobs("individual-losses")
-    cost = estimate(jobs, workers=2, pack=3)
-    assert cost.env_steps == 72 * 500 * 20 * 100
+    packs = plan_packs(jobs, {j.pack_key: 3 for j in jobs})
+    cost = estimate(packs, workers=2)
+    assert cost.env_steps == 72 * 500 * 20 * 100 and cost.jobs == 72
     assert 3600 < cost.seconds < 7 * 24 * 3600
-    assert estimate(jobs, workers=4, pack=3).seconds < cost.seconds
+    assert estimate(packs, workers=4).seconds < cost.seconds
