@@ -1,0 +1,211 @@
+"""Where a steady epoch's time goes: seconds per epoch and share, phase by phase.
+
+A pack trains at the full config (thesis profile unless the configs say otherwise); one untimed
+epoch first (warm-up cycles, calibration, first allocations), then ``epochs`` timed epochs with
+checkpoints written to a temporary workdir after each, as the runner does. Timing wrappers are
+put around the trainer's methods, its envs and its parts (no timer lives in library code); each
+phase counts its own time only (a nested phase's time is taken out of its caller's), so the
+phases add up to the epoch. Evaluation (every ``loop.eval_every`` epochs) is measured once after
+the timed epochs and divided by ``eval_every``: its share of an epoch, not one epoch's spike.
+
+Phases: env step (training envs' step and reset), acting (normalising the observation, the
+actor forward, noise, the per-episode perturbation), replay store (transitions and observation
+statistics), rollout loop (the rest of the rollout: episode bookkeeping), batch (replay sampling
+and normalisation), noise adapt (parameter-noise adaptation), RL update (critic and actor
+steps, target update), aux step, metrics/diagnostics (gradient statistics, per-step sums, the
+epoch's metrics, the sink), train loop (the rest of a train cycle), eval env step, eval (ours),
+checkpoint, other (the epoch's time no wrapper saw).
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/phases.py [--envs Humanoid-v5 ...] [--aux none caus]
+        [--pack 3] [--epochs 1]
+
+``profile_epoch(cfgs, epochs)`` is what bench/study.py imports: phase -> seconds per steady epoch.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable, Iterator  # noqa: E402
+from contextlib import contextmanager  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import torch  # noqa: E402
+
+from roboaux_lab.agent import diagnostics  # noqa: E402
+from roboaux_lab.config import RunConfig, make_config  # noqa: E402
+from roboaux_lab.train import loop  # noqa: E402
+from roboaux_lab.train.loop import PackTrainer  # noqa: E402
+from roboaux_lab.train.metrics import CycleStats  # noqa: E402
+from roboaux_lab.train.sink import MemorySink  # noqa: E402
+
+PHASES = (
+    "env step", "acting", "replay store", "rollout loop", "batch", "noise adapt", "RL update",
+    "aux step", "metrics/diagnostics", "train loop", "eval env step", "eval (ours)", "checkpoint",
+    "other",
+)  # fmt: skip
+ENVS = ("HalfCheetah-v5", "Ant-v5", "Humanoid-v5", "HumanoidStandup-v5")
+AUX_SETS = {"none": [], "caus": ["caus"]}
+
+
+class Clock:
+    """Exclusive time per phase: a nested phase's time is taken out of the phase around it."""
+
+    def __init__(self) -> None:
+        self.seconds = dict.fromkeys(PHASES, 0.0)
+        self._inner: list[float] = []  # per open phase: the time its nested phases took
+
+    def wrap(self, phase: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        seconds, inner = self.seconds, self._inner
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            inner.append(0.0)
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                dt = time.perf_counter() - t0
+                nested = inner.pop()
+                seconds[phase] += dt - nested
+                if inner:
+                    inner[-1] += dt
+
+        return timed
+
+    def reset(self) -> None:
+        for k in self.seconds:
+            self.seconds[k] = 0.0
+
+
+def _patch(obj: Any, name: str, clock: Clock, phase: str) -> None:
+    if not hasattr(obj, name):
+        raise AttributeError(
+            f"bench/phases.py: {type(obj).__name__} has no {name!r} any more: update the wrappers"
+        )
+    setattr(obj, name, clock.wrap(phase, getattr(obj, name)))
+
+
+@contextmanager
+def _module_patches(clock: Clock) -> Iterator[None]:
+    """Wrappers on module-level names and classes the trainer looks up (undone afterwards)."""
+    saved: list[tuple[Any, str, Any]] = []
+
+    def put(owner: Any, name: str, phase: str) -> None:
+        saved.append((owner, name, getattr(owner, name)))
+        setattr(owner, name, clock.wrap(phase, getattr(owner, name)))
+
+    batches = loop.CycleBatches
+    timed_batches = type("TimedCycleBatches", (batches,), {})
+    for name in ("train", "observations"):
+        setattr(timed_batches, name, clock.wrap("batch", getattr(batches, name)))
+    saved.append((loop, "CycleBatches", batches))
+    loop.CycleBatches = timed_batches  # type: ignore[misc]
+    put(loop, "epoch_metrics", "metrics/diagnostics")
+    put(loop, "save_checkpoints", "checkpoint")
+    put(diagnostics, "grad_stats", "metrics/diagnostics")
+    put(CycleStats, "add", "metrics/diagnostics")
+    try:
+        yield
+    finally:
+        for owner, name, value in reversed(saved):
+            setattr(owner, name, value)
+
+
+def _instrument(t: PackTrainer, clock: Clock) -> None:
+    for env in t.envs:
+        _patch(env, "step", clock, "env step")
+        _patch(env, "reset", clock, "env step")
+    for env in t.eval_envs:
+        _patch(env, "step", clock, "eval env step")
+        _patch(env, "reset", clock, "eval env step")
+    _patch(t, "_act", clock, "acting")
+    _patch(t.acting, "episode_start", clock, "acting")
+    _patch(t, "_rollout", clock, "rollout loop")
+    _patch(t.replay, "add_many", clock, "replay store")
+    _patch(t.obs_norm, "update_many", clock, "replay store")
+    _patch(t, "_train_cycle", clock, "train loop")
+    _patch(t.noise, "adapt", clock, "noise adapt")
+    a = t.agent
+    _patch(a, "update", clock, "RL update")
+    _patch(a.main_path, "main", clock, "RL update")
+    _patch(a.nets, "soft_update", clock, "RL update")
+    for path in {id(p): p for p in (a.aux_path, a.autograd) if p is not None}.values():
+        _patch(path, "aux", clock, "aux step")
+    _patch(t, "_check_divergence", clock, "metrics/diagnostics")
+    _patch(t.sink, "log_epoch", clock, "metrics/diagnostics")
+    _patch(t.sink, "log_episodes", clock, "metrics/diagnostics")
+    _patch(t, "_evaluate", clock, "eval (ours)")
+
+
+def profile_epoch(cfgs: list[RunConfig], epochs: int) -> dict[str, float]:
+    """Phase -> seconds per steady epoch of the pack ``cfgs`` (every phase of PHASES; they add up
+    to the epoch, evaluation amortised over ``loop.eval_every``). Runs 1 + ``epochs`` epochs."""
+    if epochs < 1:
+        raise ValueError(f"epochs must be >= 1, got {epochs}")
+    torch.set_grad_enabled(True)
+    with tempfile.TemporaryDirectory(prefix="roboaux-phases-") as tmp:
+        workdirs = [Path(tmp) / f"m{s}" for s in range(len(cfgs))]
+        for w in workdirs:
+            w.mkdir()
+        clock = Clock()
+        try:
+            t = PackTrainer(cfgs, MemorySink(), workdirs)
+            _instrument(t, clock)
+            with _module_patches(clock):
+                t._epoch()  # warm-up cycles, calibration, first allocations: untimed
+                clock.reset()
+                t0 = time.perf_counter()
+                for _ in range(epochs):
+                    t._epoch()
+                total = time.perf_counter() - t0
+                out = {k: v / epochs for k, v in clock.seconds.items()}
+                out["other"] = total / epochs - sum(out.values())
+                every = cfgs[0].loop.eval_every
+                if every:  # one evaluation, its share of an epoch
+                    clock.reset()
+                    t._evaluate(every)
+                    for k in ("eval env step", "eval (ours)"):
+                        out[k] += clock.seconds[k] / every
+        finally:
+            torch.set_flush_denormal(False)
+    return out
+
+
+def table(title: str, phases: dict[str, float]) -> str:
+    total = sum(phases.values())
+    lines = [f"{title}: {total:.2f} s per epoch", f"  {'phase':<20} {'s/epoch':>8} {'%':>6}"]
+    lines += [f"  {k:<20} {v:>8.3f} {100 * v / total:>5.1f}%" for k, v in phases.items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--envs", nargs="+", default=list(ENVS))
+    ap.add_argument("--aux", nargs="+", default=list(AUX_SETS), choices=list(AUX_SETS))
+    ap.add_argument("--pack", type=int, default=3)
+    ap.add_argument("--epochs", type=int, default=1)
+    ap.add_argument("--profile", default="thesis")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    for env in args.envs:
+        for aux in args.aux:
+            cfgs = [
+                make_config(
+                    profile=args.profile, overrides={"env.id": env, "aux.losses": AUX_SETS[aux], "seed": s}
+                )
+                for s in range(args.pack)
+            ]
+            print(f"{env} {aux}, pack of {args.pack}", file=sys.stderr, flush=True)
+            print(table(f"{env}, {aux}, pack of {args.pack}", profile_epoch(cfgs, args.epochs)), flush=True)
+
+
+if __name__ == "__main__":
+    main()
