@@ -7,6 +7,7 @@ whole curve so far and readers only ever look at one attempt per job.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from sqlalchemy import Integer, insert, literal, select
@@ -23,19 +24,27 @@ class ClaimRequest:
     worker: str
     pid: int
     host: str
-    pack_max: int
+    pack_max: int | Mapping[str, int]
+    """Most jobs per claim: one bound, or a bound per pack key (a key it lacks: 1)."""
     job_filter: list[str] | None
     max_retries: int
     provenance: Provenance
+    order: Sequence[str] | None = None
+    """Job hashes in the order to claim them (the study's jobs among them); None: the study's order."""
+
+    def most(self, pack_key: str) -> int:
+        return self.pack_max if isinstance(self.pack_max, int) else self.pack_max.get(pack_key, 1)
 
 
 def claim(s: Session, sid: int, req: ClaimRequest) -> list[ClaimedJob]:
-    """Claim the first runnable job of the study and up to ``pack_max - 1`` runnable pack mates."""
+    """Claim the first runnable job in the claim order and up to ``most(its key) - 1`` runnable
+    jobs after it with its pack key."""
     latest = q.latest_attempts(s, q.study_hashes(sid))
+    order = q.study_order(s, sid) if req.order is None else q.ordered_keys(s, sid, req.order)
     claimed: list[ClaimedJob] = []
     lead_pack: str | None = None
-    for h, pack_key in q.study_order(s, sid):
-        if len(claimed) >= req.pack_max:
+    for h, pack_key in order:
+        if lead_pack is not None and len(claimed) >= req.most(lead_pack):
             break
         if lead_pack not in (None, pack_key) or not q.runnable(latest.get(h), req.max_retries):
             continue

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import datetime as dt
-from collections.abc import Iterable
+import json
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from sqlalchemy import Select, and_, case, func, select
@@ -64,6 +65,16 @@ def study_order(s: Session, sid: int) -> list[tuple[str, str]]:
         .order_by(pos, StudyJob.job_hash)
     )
     return [(h, pk) for h, pk, _ in s.execute(q)]
+
+
+def ordered_keys(s: Session, sid: int, order: Sequence[str]) -> list[tuple[str, str]]:
+    """(job hash, pack key) of the study's jobs among ``order``, in that order."""
+    keys: dict[str, str] = {}
+    for h, pk in s.execute(
+        select(Job.hash, Job.pack_key).where(Job.hash.in_(study_hashes(sid)), Job.hash.in_(list(order)))
+    ):
+        keys[h] = pk
+    return [(h, keys[h]) for h in dict.fromkeys(order) if h in keys]
 
 
 def latest_attempts(s: Session, hashes: Select[str] | Iterable[str]) -> dict[str, Latest]:
@@ -159,3 +170,79 @@ def attempt_record(a: Attempt) -> AttemptRecord:
         a.roboaux_version,
         a.command,
     )
+
+
+@dataclass(frozen=True, slots=True)
+class MemberRate:
+    """What one env's packs cost in the store: wall time against the member-epochs they trained."""
+
+    env: str
+    seconds: float
+    """Wall time of the packs (claim to the last heartbeat or the end), summed."""
+    member_epochs: int
+    member_steps: int
+    """Training env steps of those member-epochs."""
+    packs: int
+
+    @property
+    def step_seconds(self) -> float:
+        """Seconds per member env step (evaluation, checkpoints and the pack's start included)."""
+        return self.seconds / self.member_steps
+
+
+PACK_WINDOW_S = 60.0
+"""Attempts of one worker pid claimed within this of each other are one pack (a reused pid is not)."""
+
+
+def member_rates(s: Session, hashes: Iterable[str]) -> dict[str, MemberRate]:
+    """Per env, the wall time of the packs that trained ``hashes`` and the member-epochs they trained.
+
+    A pack is the attempts one worker process claimed at once (same host and pid); its wall time
+    runs from the claim to the last attempt's end (or last heartbeat, while running), so it holds
+    evaluation, checkpoints and start-up as the study will pay them. Attempts that trained no epoch
+    of their own are left out.
+    """
+    last = (
+        select(Metric.attempt_id, func.max(Metric.epoch).label("last")).group_by(Metric.attempt_id).subquery()
+    )
+    rows = s.execute(
+        select(
+            Attempt.host,
+            Attempt.pid,
+            Attempt.started_at,
+            func.coalesce(Attempt.ended_at, Attempt.heartbeat_at),
+            Attempt.resumed_from_epoch,
+            last.c.last,
+            Job.env_id,
+            Job.config_json,
+        )
+        .join(last, last.c.attempt_id == Attempt.id)
+        .join(Job, Job.hash == Attempt.job_hash)
+        .where(Attempt.job_hash.in_(list(hashes)), Attempt.started_at.is_not(None))
+        .order_by(Attempt.host, Attempt.pid, Attempt.started_at)
+    ).all()
+    packs: dict[tuple[str | None, int | None, dt.datetime], list[tuple[dt.datetime, int, int, str]]] = {}
+    first: dict[tuple[str | None, int | None], dt.datetime] = {}
+    for host, pid, start, end, resumed, last_epoch_, env, config_json in rows:
+        epochs = last_epoch_ - (resumed or 0)
+        if epochs <= 0 or end is None:
+            continue
+        lead = first.get((host, pid))
+        if lead is None or (start - lead).total_seconds() > PACK_WINDOW_S:
+            lead = first[(host, pid)] = start
+        loop = json.loads(config_json)["loop"]
+        steps = epochs * loop["cycles"] * loop["rollout_steps"]
+        packs.setdefault((host, pid, lead), []).append((end, epochs, steps, env))
+    out: dict[str, MemberRate] = {}
+    for (_, _, start), members in packs.items():
+        env = members[0][3]
+        wall = (max(m[0] for m in members) - start).total_seconds()
+        old = out.get(env, MemberRate(env, 0.0, 0, 0, 0))
+        out[env] = MemberRate(
+            env,
+            old.seconds + wall,
+            old.member_epochs + sum(m[1] for m in members),
+            old.member_steps + sum(m[2] for m in members),
+            old.packs + 1,
+        )
+    return out

@@ -6,7 +6,7 @@ write lock a running study needs.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import TypeVar
 
 from sqlalchemy import select
@@ -102,6 +102,11 @@ class StoreReads:
             return out
 
         return self._tx(fn, readonly=True)
+
+    def member_rates(self, job_hashes: Sequence[str]) -> dict[str, q.MemberRate]:
+        """Per env, the packs that trained these jobs: wall time, member-epochs and env steps
+        (:func:`roboaux_lab.db.queries.member_rates`); envs without a trained epoch are absent."""
+        return self._tx(lambda s: q.member_rates(s, job_hashes), readonly=True)
 
     def job_states(self, study: str) -> dict[str, str]:
         """{job hash: state of its latest attempt, or "pending"}, in the study's job order."""

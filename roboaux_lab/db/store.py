@@ -20,14 +20,14 @@ import itertools
 import os
 import random
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, TypeVar
 
 from sqlalchemy import Engine, delete, func, select
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
-from roboaux_lab.config import RunConfig
+from roboaux_lab.config import RunConfig, pack_key
 from roboaux_lab.db import queries as q
 from roboaux_lab.db.claims import ClaimRequest, claim
 from roboaux_lab.db.engine import check_schema, display_name, make_engine, resolve_url, upsert_insert
@@ -182,6 +182,8 @@ class RunStore(StoreWrites, StoreLiveness, StoreReads):
         """:meth:`add_job` for many configs in one transaction; the study's job order is ``cfgs``' order.
 
         A job already in the study under the same arm keeps its place; the study is created if missing.
+        A job already in the store gets this code's pack key (a store written before packs spanned
+        arms held seed-only keys), so its jobs pack as this code packs them from then on.
 
         Returns:
             The config hashes, in order.
@@ -194,7 +196,7 @@ class RunStore(StoreWrites, StoreLiveness, StoreReads):
         rows = {
             h: dict(
                 hash=h,
-                pack_key=cfg.without_seed().config_hash(),
+                pack_key=pack_key(cfg),
                 env_id=cfg.env.id,
                 seed=cfg.seed,
                 budget=cfg.budget,
@@ -208,8 +210,10 @@ class RunStore(StoreWrites, StoreLiveness, StoreReads):
 
         def fn(s: Session) -> list[str]:
             if rows:
-                ins = upsert_insert(s.connection(), Job.__table__).on_conflict_do_nothing(
-                    index_elements=["hash"]
+                ins = upsert_insert(s.connection(), Job.__table__)
+                new_key = ins.excluded.pack_key
+                ins = ins.on_conflict_do_update(  # rewrite only the stale keys: no needless row locks
+                    index_elements=["hash"], set_={"pack_key": new_key}, where=Job.pack_key != new_key
                 )
                 s.execute(ins, list(rows.values()))
             if study is not None:
@@ -244,17 +248,19 @@ class RunStore(StoreWrites, StoreLiveness, StoreReads):
         worker: str,
         pid: int,
         host: str,
-        pack_max: int = 1,
+        pack_max: int | Mapping[str, int] = 1,
         job_filter: list[str] | None = None,
         max_retries: int = 2,
         provenance: Provenance | None = None,
+        order: Sequence[str] | None = None,
     ) -> list[ClaimedJob]:
         """Atomically claim the study's next runnable job, and up to ``pack_max - 1`` pack mates.
 
         Runnable: no attempt yet, or the latest attempt is lost or interrupted, or failed while the job
         has failed at most ``max_retries`` times (so 1 + max_retries tries in all). Jobs are taken in
-        the study's order; pack mates are further runnable jobs with the lead's pack key (the same
-        config but for the seed). Each claimed job gets a new ``running`` attempt (see the module
+        the study's order, or in ``order``; pack mates are further runnable jobs, in that order, with
+        the lead's pack key (:func:`roboaux_lab.config.pack_key`). Each claim is one transaction, but
+        every job in it gets its own new ``running`` attempt (see the module
         docstring for resume). On PostgreSQL job rows are locked ``FOR UPDATE SKIP LOCKED``, so two
         coordinators never claim one job; on SQLite the write transaction itself is exclusive.
 
@@ -263,18 +269,29 @@ class RunStore(StoreWrites, StoreLiveness, StoreReads):
             worker: A label for the claiming worker (e.g. "w0").
             pid: The worker's process id.
             host: The worker's host name.
-            pack_max: Most jobs to claim at once (>= 1).
+            pack_max: Most jobs to claim at once (>= 1), or that bound by pack key (a key missing
+                from the mapping claims 1 job).
             job_filter: Only jobs whose hash starts with one of these strings.
             max_retries: Retries of a failed job.
             provenance: Recorded on the attempts; default :func:`collect_provenance` of this process.
+            order: The job hashes in the order to walk them (jobs of the study only; others are
+                never claimed); default the study's stored order.
 
         Returns:
             The claimed jobs (empty when nothing is runnable).
         """
-        if pack_max < 1:
+        bounds = [pack_max] if isinstance(pack_max, int) else list(pack_max.values())
+        if not all(isinstance(n, int) and n >= 1 for n in bounds):
             raise ValueError(f"pack_max must be >= 1, got {pack_max}")
         req = ClaimRequest(
-            worker, pid, host, pack_max, job_filter, max_retries, provenance or _process_provenance()
+            worker,
+            pid,
+            host,
+            pack_max if isinstance(pack_max, int) else dict(pack_max),
+            job_filter,
+            max_retries,
+            provenance or _process_provenance(),
+            list(order) if order is not None else None,
         )
         return self._tx(lambda s: claim(s, q.study_id(s, study, self._where), req))
 

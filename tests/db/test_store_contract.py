@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 from store_helpers import make_cfg
 
+from roboaux_lab.config import pack_key
 from roboaux_lab.db import AttemptStateError, ClaimedJob, RunStore, StoreError, curves, episodes
 from roboaux_lab.db.provenance import Provenance
 
@@ -55,7 +56,7 @@ def test_same_config_is_one_job_across_overlapping_studies(store: RunStore) -> N
         3,
     )
     assert job.config_json == base.canonical_json()
-    assert job.pack_key == base.without_seed().config_hash()
+    assert job.pack_key == pack_key(base) == pack_key(tc)  # aux losses leave the pack key
 
 
 def test_a_job_finished_in_one_study_is_done_in_the_other(store: RunStore) -> None:
@@ -242,13 +243,13 @@ def test_failed_jobs_are_retried_max_retries_times(store: RunStore) -> None:
     assert len(claim(store, "s", max_retries=3)) == 1  # a larger budget allows one more
 
 
-def test_claims_follow_study_order_and_pack_seeds(store: RunStore) -> None:
-    cfgs = [make_cfg(seed, **{"aux.losses": losses}) for losses in (["tc"], ["caus"]) for seed in (0, 1, 2)]
-    hashes = store.add_jobs(cfgs, "grid", ["tc"] * 3 + ["caus"] * 3)
+def test_claims_follow_study_order_and_pack_mates(store: RunStore) -> None:
+    cfgs = [make_cfg(seed, **{"ddpg.tau": tau}) for tau in (0.01, 0.02) for seed in (0, 1, 2)]
+    hashes = store.add_jobs(cfgs, "grid", ["a"] * 3 + ["b"] * 3)
     first = claim(store, "grid", pack_max=2)
     assert [j.job_hash for j in first] == hashes[:2]  # two seeds of the first arm
     rest = claim(store, "grid", pack_max=5)
-    assert [j.job_hash for j in rest] == hashes[2:3]  # pack mates only: differs in more than the seed
+    assert [j.job_hash for j in rest] == hashes[2:3]  # pack mates only: tau changes the main step
     assert [j.job_hash for j in claim(store, "grid", pack_max=5)] == hashes[3:]
     with pytest.raises(ValueError, match="pack_max"):
         claim(store, "grid", pack_max=0)
