@@ -1,4 +1,4 @@
-"""``roboaux db``: inspect, migrate and export the run store.
+"""``roboaux db``: inspect, migrate, export and copy the run store.
 
 :mod:`roboaux_lab.commands.app` attaches it with ``app.add_typer(db_app, name="db")``.
 """
@@ -13,6 +13,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 from rich.markup import escape
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 from rich.table import Table
 from sqlalchemy import func, select
 from sqlalchemy.exc import SQLAlchemyError
@@ -22,7 +23,7 @@ from roboaux_lab.db.errors import StoreError
 from roboaux_lab.db.models import SCHEMA_VERSION, STATES, Attempt, Job, Metric, Study
 from roboaux_lab.db.store import RunStore
 
-db_app = typer.Typer(help="Inspect, migrate and export the run store.", no_args_is_help=True)
+db_app = typer.Typer(help="Inspect, migrate, export and copy the run store.", no_args_is_help=True)
 
 DbOption = Annotated[
     str | None,
@@ -108,3 +109,57 @@ def export(
 
         for path in run_export(db, out, fmt):
             Console(soft_wrap=True).print(f"wrote {escape(str(path))}")
+
+
+@db_app.command("copy")
+def copy_cmd(
+    source: Annotated[str, typer.Option("--from", help="The store to copy: a database URL or SQLite path")],
+    target: Annotated[str, typer.Option("--to", help="Where to: a new or empty store (created, migrated)")],
+    merge: Annotated[
+        bool,
+        typer.Option("--merge", help="Copy into a non-empty store: jobs dedupe by hash, studies by name"),
+    ] = False,
+) -> None:
+    """Copy a whole store to another database (SQLite <-> PostgreSQL) without loss."""
+    with _clear_errors():
+        from roboaux_lab.db.copy import copy_store
+
+        console = Console(soft_wrap=True)
+        with CopyProgress(console) as progress:
+            summary = copy_store(source, target, merge=merge, progress=progress)
+        ends = (
+            f"from {escape(display_name(resolve_url(source)))} to {escape(display_name(resolve_url(target)))}"
+        )
+        console.print(f"copied {summary.line()} {ends}")
+
+
+class CopyProgress:
+    """One rich bar per table that takes more than one chunk, on a terminal; gone when the copy ends."""
+
+    def __init__(self, console: Console, min_rows: int = 10_000) -> None:
+        self.min_rows, self.enabled = min_rows, console.is_terminal
+        self.progress = Progress(
+            TextColumn("{task.description:>12}"),
+            BarColumn(bar_width=30),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=console,
+            transient=True,
+        )
+        self.tasks: dict[str, TaskID] = {}
+
+    def __enter__(self) -> CopyProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.tasks:
+            self.progress.stop()
+
+    def __call__(self, table: str, done: int, total: int) -> None:
+        if not self.enabled or total <= self.min_rows:
+            return
+        if not self.tasks:
+            self.progress.start()
+        if table not in self.tasks:
+            self.tasks[table] = self.progress.add_task(table, total=total)
+        self.progress.update(self.tasks[table], completed=done)

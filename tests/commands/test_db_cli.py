@@ -107,3 +107,88 @@ def test_info_on_older_schema_says_how_to_migrate(tmp_path: Path) -> None:
     assert res.exit_code == 0 and "schema   0001" in res.stdout and "roboaux db migrate" in res.stdout
     assert runner.invoke(db_app, ["migrate", "--db", url]).exit_code == 0
     assert f"schema   {SCHEMA_VERSION}" in runner.invoke(db_app, ["info", "--db", url]).stdout
+
+
+def test_copy_prints_one_summary_line_and_the_copy_reads_the_same(filled: str, tmp_path: Path) -> None:
+    target = tmp_path / "moved" / "copy.sqlite"
+    res = runner.invoke(db_app, ["copy", "--from", filled, "--to", str(target)])
+    assert res.exit_code == 0, res.output
+    source = filled.removeprefix("sqlite:///")
+    assert res.stdout.splitlines() == [
+        "copied 1 studies, 2 jobs, 1 attempts, 4 metric rows, 0 episodes, 0 artifacts "
+        f"from {source} to {target}"
+    ]
+    info = runner.invoke(db_app, ["info", "--db", str(target)])
+    assert "1 studies, 2 jobs, 1 attempts, 4 metric rows" in info.stdout
+
+
+def test_copy_into_a_non_empty_target_needs_merge(filled: str, tmp_path: Path) -> None:
+    target = tmp_path / "t.sqlite"
+    assert runner.invoke(db_app, ["copy", "--from", filled, "--to", str(target)]).exit_code == 0
+    before = target.read_bytes()
+    res = runner.invoke(db_app, ["copy", "--from", filled, "--to", str(target)])
+    assert res.exit_code == 1 and "Traceback" not in res.output
+    assert res.stderr.strip() == (
+        f"error: target {target} is not empty (1 studies, 2 jobs, 1 attempts, 2 metric_keys): "
+        "copy into a new database, or merge into it"
+    )
+    assert target.read_bytes() == before
+    res = runner.invoke(db_app, ["copy", "--from", filled, "--to", str(target), "--merge"])
+    assert res.exit_code == 0, res.output
+    assert res.stdout.startswith("copied 0 studies, 0 jobs, 0 attempts, 0 metric rows")
+    assert "merged into 1 studies and 2 jobs already there, skipped 1 attempts" in res.stdout
+
+
+def _newer(url: str) -> str:
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        conn.exec_driver_sql("UPDATE alembic_version SET version_num = '0042'")
+    engine.dispose()
+    return url
+
+
+@pytest.mark.parametrize(
+    ("source", "says"),
+    [
+        ("mysql://u@localhost/db", "unsupported database 'mysql'"),
+        ("postgresql+psycopg://u@127.0.0.1:1/db", "cannot reach postgresql+psycopg://u@127.0.0.1:1/db"),
+        ("MISSING", "no database at"),
+        ("NEWER", "schema version 0042, newer than this roboaux-lab's"),
+    ],
+)
+def test_copy_bad_input_is_one_line_and_writes_nothing(
+    filled: str, tmp_path: Path, source: str, says: str
+) -> None:
+    source = {"MISSING": str(tmp_path / "none.sqlite"), "NEWER": _newer(filled)}.get(source, source)
+    target = tmp_path / "target" / "t.sqlite"
+    res = runner.invoke(db_app, ["copy", "--from", source, "--to", str(target)])
+    assert res.exit_code == 1 and "Traceback" not in res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and says in lines[0], res.stderr
+    assert not target.parent.exists()
+
+
+def test_copy_to_an_unreachable_target_writes_nothing(filled: str) -> None:
+    res = runner.invoke(db_app, ["copy", "--from", filled, "--to", "postgresql+psycopg://u@127.0.0.1:1/db"])
+    assert res.exit_code == 1 and res.stderr.startswith(
+        "error: cannot reach postgresql+psycopg://u@127.0.0.1:1/db"
+    )
+
+
+def test_copy_progress_draws_bars_for_big_tables_on_a_terminal_only() -> None:
+    import io
+
+    from rich.console import Console
+
+    from roboaux_lab.commands.db import CopyProgress
+
+    out = io.StringIO()
+    with CopyProgress(Console(file=out, force_terminal=True), min_rows=100) as bars:
+        bars("studies", 3, 3)
+        bars("metrics", 50, 200)
+        bars("metrics", 200, 200)
+        assert list(bars.tasks) == ["metrics"] and bars.progress.tasks[0].completed == 200
+    assert not bars.progress.live.is_started
+    with CopyProgress(Console(file=io.StringIO(), force_terminal=False), min_rows=100) as quiet:
+        quiet("metrics", 50, 200)
+    assert quiet.tasks == {}
