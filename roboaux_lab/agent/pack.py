@@ -3,60 +3,111 @@
 One :meth:`PackAgent.update` is the released code's ``DDPG.train()`` followed by the target
 update, for every member at once (the steps: :mod:`roboaux_lab.agent.ddpg`). Which gradient path
 computes each step is chosen here, once, from ``ddpg.backprop`` (:mod:`roboaux_lab.agent.gradients`).
+
+A pack may be *mixed*: its members differ in what only the separate aux step reads
+(:func:`roboaux_lab.config.packing.pack_key`). Members of one *arm* (equal configs but the seed)
+are contiguous. All S share one main step: the banks, its Adam and its normaliser
+(:func:`~roboaux_lab.config.packing.main_norm`, the same bits as each member's own on that step).
+Each arm with aux losses is an :class:`~roboaux_lab.agent.groups.AuxGroup` over its rows
+[start, stop): its own objective, heads, Adam and aux gradient path, on row views of the banks
+(no copies). A member's curve and checkpoint are the ones it gets alone.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import torch
 from torch import Tensor
 
 from roboaux_lab.agent import diagnostics, fused, kernels
-from roboaux_lab.agent.gradients import GradientPath, GradientPathError, Step, describe
+from roboaux_lab.agent.gradients import GradientPath, GradientPathError, MainResult, Step, describe
 from roboaux_lab.agent.gradients.autograd import AutogradPath
 from roboaux_lab.agent.gradients.manual import ManualPath
+from roboaux_lab.agent.groups import (
+    AuxGroup,
+    Calibration,
+    RowStats,
+    arm_ranges,
+    build_group,
+    fresh_norm,
+    measure,
+)
 from roboaux_lab.agent.parts import Objective, Optimisers, PackNets, TrainBatch
 from roboaux_lab.config import Owner, RunConfig
+from roboaux_lab.config.packing import pack_config, pack_key
 from roboaux_lab.losses import Normaliser
 from roboaux_lab.stacked import Params
 
 
 class PackAgent:
-    def __init__(self, cfg: RunConfig, obs_dim: int, act_dim: int, gens: list[torch.Generator]) -> None:
-        self.cfg = cfg
+    def __init__(
+        self, cfgs: RunConfig | Sequence[RunConfig], obs_dim: int, act_dim: int, gens: list[torch.Generator]
+    ) -> None:
+        """``cfgs``: each member's config (one config: every member's)."""
+        self.cfgs = [cfgs] * len(gens) if isinstance(cfgs, RunConfig) else list(cfgs)
+        if len(self.cfgs) != len(gens):
+            raise ValueError(f"{len(self.cfgs)} configs for {len(gens)} members")
+        if len({pack_key(c) for c in self.cfgs}) != 1:
+            raise ValueError("pack members differ in a field the shared main step reads (pack_key)")
+        self.cfg = cfg = pack_config(self.cfgs[0])
+        """What the shared main step reads (aux.update = joint: the whole config)."""
+        self.members = len(gens)
         self.nets = PackNets(cfg, obs_dim, act_dim, gens)
-        self.objective = Objective.of(cfg, self.nets.critic.params)
-        self.nets.add_heads(self.objective.losses, self.objective.owners)
-        self.optim = Optimisers.of(cfg, self.nets, self.objective)
+        self.main_objective = Objective.of(cfg, self.nets.critic.params)
+        self.nets.add_heads(self.main_objective.losses, self.main_objective.owners)  # joint only
+        self.main_optim = Optimisers.of(cfg, self.nets, self.main_objective)
         self._choose_paths()
 
     def _choose_paths(self) -> None:
-        cfg, parts = self.cfg, (self.cfg, self.nets, self.objective, self.optim)
+        cfg = self.cfg
         manual = cfg.ddpg.backprop == "manual"
         # Autograd runs the blocks' LN + ReLU as the fused C op where it can. As the manual path's
         # fallback it keeps the torch ops, so runs made before the op existed keep their bits.
         # Without LayerNorm there is nothing to fuse (and the job log says torch ops).
         op = fused.ln_relu if not manual and cfg.net.layer_norm and kernels.library() is not None else None
-        self.autograd = AutogradPath(*parts, fused=op)
-        self.main_path: GradientPath = self.autograd
-        self.aux_path: GradientPath | None = self.autograd if self.optim.aux is not None else None
+        self.arms = arm_ranges(self.cfgs)
+        if manual:
+            for c in [cfg, *(self.cfgs[a] for a, _ in self.arms)]:
+                why = ManualPath.supports(c)
+                if why is not None:
+                    raise GradientPathError(f"ddpg.backprop = manual cannot train this config: {why}; "
+                                            "set ddpg.backprop = autograd")  # fmt: skip
+        parts = (cfg, self.nets, self.main_objective, self.main_optim)
+        self.main_autograd = AutogradPath(*parts, fused=op)
+        self.main_path: GradientPath = self.main_autograd
         self.reasons: dict[Step, str] = {}
         if manual:
-            why = ManualPath.supports(cfg)
-            if why is not None:
-                raise GradientPathError(f"ddpg.backprop = manual cannot train this config: {why}; "
-                                        "set ddpg.backprop = autograd")  # fmt: skip
             path = ManualPath(*parts)
             self.reasons = path.autograd_steps()
             if "main" not in self.reasons:
                 self.main_path = path
-            if self.aux_path is not None and "aux" not in self.reasons:
-                self.aux_path = path
-        own_diag = self.aux_path not in (None, self.autograd) and cfg.loop.diag_every_epoch
-        diag = self.autograd if own_diag else None  # the diagnostics step's aux part (see update)
-        self.gradients = describe(self.main_path, self.aux_path, self.reasons, diag)
-        """Which path computes each step, for the job log."""
+        self.groups: list[AuxGroup] = []
+        if cfg.aux.update != "joint":  # joint: the aux terms are in the main step
+            for a, b in self.arms:
+                group = build_group(self.cfgs[a], self.nets, a, b, op, manual)
+                if group is not None:
+                    self.groups.append(group)
+        self.gradients = self._summary()
+        """Which path computes each step, for the job log (one line per distinct account)."""
+
+    def group_of(self, s: int) -> AuxGroup | None:
+        return next((g for g in self.groups if g.start <= s < g.stop), None)
+
+    def gradients_of(self, s: int) -> str:
+        """Which path computes each of member s's steps, e.g. "main step: manual (fused C
+        kernels); aux step: autograd (torch ops; predict has no closed form)"."""
+        g = self.group_of(s)
+        if g is None:
+            return describe(self.main_path, None, self.reasons, None)
+        own_diag = g.path is not g.autograd and self.cfg.loop.diag_every_epoch
+        diag = g.autograd if own_diag else None  # the diagnostics step's aux part (see update)
+        return describe(self.main_path, g.path, {**self.reasons, **g.reasons}, diag)
+
+    def _summary(self) -> str:
+        seen = dict.fromkeys(self.gradients_of(a) for a, _ in self.arms)
+        return " | ".join(seen)
 
     # --- what the train loop reads ------------------------------------------------------------
 
@@ -65,30 +116,68 @@ class PackAgent:
         return self.nets.actor.params
 
     @property
-    def norm(self) -> Normaliser:
-        return self.objective.norm
+    def pairs(self) -> bool:
+        """Whether a batch needs the second transitions (k, k + 1): some arm's losses read them."""
+        return bool(self.main_objective.needs & {"zk", "zk1"}) or any(g.pairs for g in self.groups)
+
+    def calibrations(self) -> list[Calibration]:
+        """Each arm whose normaliser measures initial constants, before the first update (thesis
+        section 3). An arm without aux terms still draws its batch, as it does alone."""
+        out = []
+        for a, b in self.arms:
+            cfg, g = self.cfgs[a], self.group_of(a)
+            if g is not None:
+                norm, obj, grad = g.objective.norm, g.objective, g.autograd
+            elif self.main_objective.owners:  # aux.update = joint
+                norm, obj, grad = self.main_objective.norm, self.main_objective, self.main_autograd
+            else:
+                norm, obj, grad = fresh_norm(cfg), None, None
+            if norm.needs_calibration:
+                out.append(Calibration(a, b, cfg.norm.init_samples, measure(obj, grad)))
+        return out
+
+    # --- one arm's parts (what a pack of one arm exposes, as before mixed packs) --------------
+
+    def _single(self) -> tuple[Objective, Optimisers, AutogradPath]:
+        if len(self.arms) != 1:
+            raise ValueError("a mixed pack has its parts per arm: read agent.groups")
+        m = self.main_optim
+        if not self.groups:
+            return self.main_objective, m, self.main_autograd
+        g = self.groups[0]
+        optim = Optimisers(m.actor_sets, m.critic_sets, g.optim.aux_sets, m.main, g.optim.aux)
+        return g.objective, optim, g.autograd
 
     @property
-    def pairs(self) -> bool:
-        """Whether a batch needs the second transitions (k, k + 1)."""
-        return bool(self.objective.needs & {"zk", "zk1"})
+    def objective(self) -> Objective:
+        return self._single()[0]
 
-    # --- the update ---------------------------------------------------------------------------
+    @property
+    def optim(self) -> Optimisers:
+        return self._single()[1]
+
+    @property
+    def autograd(self) -> AutogradPath:
+        return self._single()[2]
+
+    @property
+    def norm(self) -> Normaliser:
+        return self.objective.norm
 
     def aux_terms(self, owner: Owner, b: TrainBatch) -> dict[str, Tensor]:
         """Raw aux losses {"<owner>/<loss>": (S,)} on ``owner``'s current representation."""
         return self.autograd.aux_terms([owner], b)
 
     def calibrate(self, b: TrainBatch) -> None:
-        """Initial-loss constants, measured once before the first update (thesis section 3)."""
-        if not self.objective.owners:  # no aux loss: nothing to measure
-            return
-        with torch.no_grad():
-            values = self.autograd.aux_terms(self.objective.owners, b)
-        self.objective.norm.calibrate(values)
+        """Initial-loss constants of a pack of one arm, measured on ``b``."""
+        for c in self.calibrations():
+            c.measure(b)
 
-    def update(self, b: TrainBatch, record: bool = False, diagnose: bool = False) -> dict[str, Tensor]:
-        """One train step for every member; returns (S,) statistics when ``record``.
+    # --- the update ---------------------------------------------------------------------------
+
+    def update(self, b: TrainBatch, record: bool = False, diagnose: bool = False) -> list[RowStats]:
+        """One train step for every member: the main step's statistics (every member), then each
+        aux group's (its members); recorded ones when ``record``.
 
         ``diagnose`` adds each aux term's gradient norm and cosine with the RL gradient, which
         needs autograd's graph of every term: that step's aux part always runs on autograd.
@@ -96,15 +185,20 @@ class PackAgent:
         main = self.main_path.main(b, record)
         stats = main.stats
         if record:
-            stats.update(diagnostics.grad_stats("grads/critic", main.flat_critic, self.optim.critic_sets))
-            stats.update(diagnostics.grad_stats("grads/actor", main.flat_actor, self.optim.actor_sets))
-        if self.aux_path is not None:
+            m = self.main_optim
+            stats.update(diagnostics.grad_stats("grads/critic", main.flat_critic, m.critic_sets))
+            stats.update(diagnostics.grad_stats("grads/actor", main.flat_actor, m.actor_sets))
+        out = [RowStats(0, self.members, stats)]
+        for g in self.groups:
+            gb = b.rows(g.start, g.stop, g.pairs)
             if diagnose:
-                stats.update(self.autograd.aux(b, record, rl=main))
+                rl = MainResult({}, [f[g.start : g.stop] for f in main.flat_actor],
+                                [f[g.start : g.stop] for f in main.flat_critic])  # fmt: skip
+                out.append(RowStats(g.start, g.stop, g.autograd.aux(gb, record, rl=rl)))
             else:
-                stats.update(self.aux_path.aux(b, record))
+                out.append(RowStats(g.start, g.stop, g.path.aux(gb, record)))
         self.nets.soft_update(self.cfg.ddpg.tau)
-        return stats
+        return out
 
     # --- persistence --------------------------------------------------------------------------
 
@@ -114,32 +208,50 @@ class PackAgent:
                 "critic_t": n.critic_t.params}  # fmt: skip
 
     def member_state(self, s: int) -> dict[str, Any]:
-        """Everything of member s, sliced out of the stacked tensors."""
+        """Everything of member s, sliced out of the stacked tensors: the keys and values it
+        saves alone, so a checkpoint resumes in a pack of any composition."""
 
-        def sl(p: Params) -> dict[str, Tensor]:
-            return {k: v.detach()[s].clone() for k, v in p.items()}
+        def sl(p: Params, row: int) -> dict[str, Tensor]:
+            return {k: v.detach()[row].clone() for k, v in p.items()}
 
-        opt = self.optim
+        g = self.group_of(s)
+        main_opt = self.main_optim.main
+        assert main_opt is not None
+        if g is not None:
+            heads, local = g.nets.heads, s - g.start
+            norm = _slice_tree(g.objective.norm.state_dict(), local)
+        else:
+            heads, local = self.nets.heads, s  # aux.update = joint: on the pack's networks
+            joint = bool(self.main_objective.owners)
+            norm_state = (self.main_objective.norm if joint else fresh_norm(self.cfgs[s])).state_dict()
+            norm = _slice_tree(norm_state, s)
         return {
-            **{name: sl(p) for name, p in self._networks().items()},
-            "heads": {k: sl(h.params) for k, h in self.nets.heads.items()},
-            "main_opt": opt.main.member_state(s),
-            "aux_opt": opt.aux.member_state(s) if opt.aux else None,
-            "norm": _slice_tree(self.objective.norm.state_dict(), s),
+            **{name: sl(p, s) for name, p in self._networks().items()},
+            "heads": {k: sl(h.params, local) for k, h in heads.items()},
+            "main_opt": main_opt.member_state(s),
+            "aux_opt": g.optim.aux.member_state(local) if g is not None and g.optim.aux else None,
+            "norm": norm,
         }
 
     def load_member_states(self, states: list[dict[str, Any]]) -> None:
+        heads = [(0, self.members, self.nets)] if self.nets.heads else []
+        heads += [(g.start, g.stop, g.nets) for g in self.groups if g.nets is not self.nets]
         with torch.no_grad():
             for name, p in self._networks().items():
                 for k, v in p.items():
                     v.copy_(torch.stack([st[name][k] for st in states]))
-            for key, h in self.nets.heads.items():
-                for k, v in h.params.items():
-                    v.copy_(torch.stack([st["heads"][key][k] for st in states]))
-        self.optim.main.load_member_states([st["main_opt"] for st in states])
-        if self.optim.aux is not None:
-            self.optim.aux.load_member_states([st["aux_opt"] for st in states])
-        self.objective.norm.load_state_dict(_stack_tree([st["norm"] for st in states]))
+            for a, b, nets in heads:
+                for key, h in nets.heads.items():
+                    for k, v in h.params.items():
+                        v.copy_(torch.stack([st["heads"][key][k] for st in states[a:b]]))
+        assert self.main_optim.main is not None
+        self.main_optim.main.load_member_states([st["main_opt"] for st in states])
+        if self.main_objective.owners:  # joint
+            self.main_objective.norm.load_state_dict(_stack_tree([st["norm"] for st in states]))
+        for g in self.groups:
+            assert g.optim.aux is not None
+            g.optim.aux.load_member_states([st["aux_opt"] for st in states[g.start : g.stop]])
+            g.objective.norm.load_state_dict(_stack_tree([st["norm"] for st in states[g.start : g.stop]]))
 
 
 def _slice_tree(obj: Any, s: int) -> Any:

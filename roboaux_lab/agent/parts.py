@@ -37,6 +37,22 @@ class TrainBatch:
     obs_all: Tensor | None = None
     """obs0, obs1[, obsk, obsk1] side by side on the batch axis (they are its views)."""
 
+    def rows(self, a: int, b: int, pairs: bool) -> TrainBatch:
+        """Members [a, b) as views (an aux group's share of the pack's batch); without ``pairs``
+        the second transitions, their mask and obs_all are left out, as in a batch drawn
+        without them (the draws are the same either way)."""
+        if a == 0 and b == self.obs0.shape[0] and (pairs or self.obsk is None):
+            return self
+
+        def r(t: Tensor | None, keep: bool = True) -> Tensor | None:
+            return None if t is None or not keep else t[a:b]
+
+        return TrainBatch(
+            self.obs0[a:b], self.obs1[a:b], r(self.obsk, pairs), r(self.obsk1, pairs),
+            self.act[a:b], self.actk[a:b], self.rew[a:b], self.rewk[a:b], self.done[a:b],
+            r(self.mask, pairs), r(self.obs_all, pairs),
+        )  # fmt: skip
+
 
 HEAD_SEED_OFFSET = 7_919
 
@@ -70,6 +86,13 @@ class Net:
         with torch.no_grad():
             for mine, theirs in zip(self.parts, source.parts, strict=True):
                 mine.flat.lerp_(theirs.flat, tau)
+
+
+def _row_net(net: Net, a: int, b: int, requires_grad: bool) -> Net:
+    """Members [a, b) of ``net`` as a Net on the same memory: its buffers are row slices, its
+    parameters leaf views of them (an update through either is the other's)."""
+    rows = {k: v.detach()[a:b] for k, v in net.params.items()}
+    return Net(rows, requires_grad, net.repr.flat[a:b], net.head.flat[a:b])
 
 
 def _repr_part(p: Params) -> Params:
@@ -119,6 +142,24 @@ class PackNets:
         self.shape = HeadShape(net.width, act_dim, obs_dim, net.width, net.layer_norm)
         self.heads: dict[str, FlatParams] = {}  # "<owner>/<loss>" -> head parameters
         self._seeds = [g.initial_seed() for g in gens]
+
+    def rows(self, a: int, b: int) -> PackNets:
+        """Members [a, b) as a PackNets on the same memory (no copies), without heads: what an
+        aux group of a mixed pack trains. Its banks are row slices, not contiguous across
+        networks (the manual path gathers its owners' rows per step); with the action at the
+        critic's input ``repr_bank`` is the whole pack's (it has no row layout)."""
+        view = object.__new__(PackNets)
+        view.members = b - a
+        view.stacked_reprs = self.stacked_reprs
+        view.repr_bank = self.repr_bank[:, a:b] if self.stacked_reprs else self.repr_bank
+        view.actor_bank, view.critic_bank = self.actor_bank[:, a:b], self.critic_bank[:, a:b]
+        view.actor, view.critic = _row_net(self.actor, a, b, True), _row_net(self.critic, a, b, True)
+        view.actor_t = _row_net(self.actor_t, a, b, False)
+        view.critic_t = _row_net(self.critic_t, a, b, False)
+        view.shape = self.shape
+        view.heads = {}
+        view._seeds = self._seeds[a:b]
+        return view
 
     def add_heads(self, losses: Mapping[str, AuxLoss], owners: list[Owner]) -> None:
         """Each owner's own head of every loss that has one (predict)."""
@@ -209,21 +250,21 @@ class Optimisers:
     actor_sets: list[FlatParams]
     critic_sets: list[FlatParams]
     aux_sets: list[FlatParams]
-    main: StackedAdam
-    """Actor sets, then critic sets."""
+    main: StackedAdam | None
+    """Actor sets, then critic sets (None: an aux group's, whose main step is the pack's)."""
     aux: StackedAdam | None
     """The separate aux step's Adam (None: no aux loss, or aux.update = joint)."""
 
     @classmethod
-    def of(cls, cfg: RunConfig, nets: PackNets, objective: Objective) -> Optimisers:
+    def of(cls, cfg: RunConfig, nets: PackNets, objective: Objective, main_step: bool = True) -> Optimisers:
+        """The main step's Adam (unless not ``main_step``) and the aux step's (if it has sets)."""
         d, fid, joint = cfg.ddpg, cfg.fidelity, cfg.aux.update == "joint"
         actor_sets = nets.actor.parts + (nets.owner_heads("actor") if joint else [])
         critic_sets = nets.critic.parts + (nets.owner_heads("critic") if joint else [])
-        main = StackedAdam(
-            [(f.flat, d.actor_lr) for f in actor_sets] + [(f.flat, d.critic_lr) for f in critic_sets],
-            d.adam_eps,
-            fid.adam_tf_epsilon,
-        )
+        main = None
+        if main_step:
+            rates = [(f.flat, d.actor_lr) for f in actor_sets] + [(f.flat, d.critic_lr) for f in critic_sets]
+            main = StackedAdam(rates, d.adam_eps, fid.adam_tf_epsilon)
         lr = {"actor": d.actor_lr, "critic": d.actor_lr if fid.legacy_aux_lr_actor else d.critic_lr}
         groups: list[tuple[FlatParams, float]] = []
         if not joint:

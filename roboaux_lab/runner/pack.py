@@ -188,8 +188,8 @@ class PackRun:
                 self.store.set_resumed_from(self.claimed[i].attempt_id, None)
             trainer = PackTrainer(cfgs, sink, dirs)
         # which gradient path computed each step: the paths agree to rounding, not bit for bit
-        ops = trainer.agent.gradients
-        for i in members:
+        for m, i in enumerate(members):
+            ops = trainer.gradients_of(m)
             c = self.claimed[i]
             how = f"resumes after epoch {trainer.epoch}" if trainer.epoch else "starts from scratch"
             self.logs[i].write(

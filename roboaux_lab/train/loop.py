@@ -3,7 +3,9 @@
 epoch = cycles x (rollout_steps env steps for every member, then train_steps updates);
 the first ``warmup_cycles`` cycles only collect data. Every member has its own env, replay
 slice, observation statistics, noise scale, RNGs and optimiser state; a pack of S gives each
-member the curve it gets alone. A member whose losses turn non-finite is frozen and reported as
+member the curve it gets alone. Members may differ in what only the aux step reads (a mixed pack:
+one shared main step, one aux step per arm, :mod:`roboaux_lab.agent.pack`; ``arms.py`` orders
+them). A member whose losses turn non-finite is frozen and reported as
 diverged; the rest go on. At the end of each epoch every active member's metrics go to the sink
 and then its checkpoint is written, so a resumed member replays at most one epoch (and
 overwrites its metrics with identical values).
@@ -29,8 +31,8 @@ from roboaux_lab.agent.obs_norm import PackObsNorm
 from roboaux_lab.agent.replay import PackReplay
 from roboaux_lab.config import RunConfig
 from roboaux_lab.train import checkpoint as ckpt
+from roboaux_lab.train.arms import CallerSink, arm_order, check_pack, to_caller
 from roboaux_lab.train.batch import CycleBatches
-from roboaux_lab.train.errors import PackError
 from roboaux_lab.train.explore import Acting
 from roboaux_lab.train.metrics import CycleStats, MemberRuntime, epoch_metrics
 from roboaux_lab.train.resume import restore, save_checkpoints
@@ -48,11 +50,16 @@ class PackResult:
 
 class PackTrainer:
     def __init__(self, cfgs: list[RunConfig], sink: MetricSink, workdirs: list[Path] | None = None) -> None:
-        if not cfgs:
-            raise PackError("a pack needs at least one member")
-        shared = {c.without_seed().config_hash() for c in cfgs}
-        if len(shared) != 1:
-            raise PackError("pack members must differ only in seed")
+        """Members may differ in what only the aux step reads (``config.pack_key``); the trainer
+        holds each arm's members contiguous: its member s is the caller's ``order[s]`` (the sink,
+        ``workdirs`` and the result speak of the caller's)."""
+        check_pack(cfgs)
+        self.order = arm_order(cfgs)
+        cfgs = [cfgs[i] for i in self.order]
+        if workdirs is not None:
+            workdirs = [workdirs[i] for i in self.order]
+        if self.order != sorted(self.order):
+            sink = CallerSink(sink, self.order)
         self.cfgs, self.cfg, self.sink = cfgs, cfgs[0], sink
         # Adam's second moments and tiny gradients drift into denormal floats, which x86 runs
         # ~100x slower: without this an epoch got 60% slower by epoch 4. Deterministic still.
@@ -65,7 +72,7 @@ class PackTrainer:
         self.centre, self.half = action_scaler(self.envs[0])
         self.gens = [torch.Generator().manual_seed(c.seed) for c in cfgs]
         self.rngs = [np.random.default_rng(c.seed) for c in cfgs]
-        self.agent = PackAgent(cfg, self.obs_dim, self.act_dim, self.gens)
+        self.agent = PackAgent(cfgs, self.obs_dim, self.act_dim, self.gens)
         self.replay = PackReplay(n, cfg.ddpg.replay_size, self.obs_dim, self.act_dim)
         self.obs_norm = PackObsNorm(n, self.obs_dim, cfg.ddpg.obs_var_floor, cfg.ddpg.obs_clip)
         self.acting = Acting(cfg, self.agent.actor, self.gens, self.act_dim)
@@ -86,6 +93,10 @@ class PackTrainer:
             for env, c in zip(self.eval_envs, cfgs, strict=False):
                 env.reset(seed=c.seed + EVAL_SEED_OFFSET)
 
+    def gradients_of(self, member: int) -> str:
+        """Which gradient path computes each step of the caller's ``member`` (the job log's)."""
+        return self.agent.gradients_of(self.order.index(member))
+
     # --- main loop ----------------------------------------------------------------------------
 
     def run(self, should_stop: Callable[[], bool] | None = None) -> PackResult:
@@ -102,7 +113,7 @@ class PackTrainer:
             elif self.epoch >= lp.epochs:
                 states[s] = "succeeded"
                 self.sink.member_ended(s, "succeeded", self.epoch, None)
-        return PackResult(states, [self.epoch] * len(self.cfgs))
+        return PackResult(to_caller(self.order, states), [self.epoch] * len(self.cfgs))
 
     def _epoch(self) -> None:
         lp, epoch = self.cfg.loop, self.epoch + 1
@@ -213,8 +224,9 @@ class PackTrainer:
         norm = self.obs_norm.normaliser() if cfg.ddpg.obs_norm else None
         batches = CycleBatches(cfg, self.replay, self.rngs, self.agent.pairs, norm)
         active = np.array([m.active for m in self.members])
-        if not self.calibrated and self.agent.norm.needs_calibration:
-            self.agent.calibrate(batches.train(cfg.norm.init_samples))
+        if not self.calibrated:  # each arm's members' own batch, drawn where it is drawn alone
+            for c in self.agent.calibrations():
+                c.measure(batches.train(c.samples, slice(c.start, c.stop)))
         self.calibrated = True
         n = cfg.loop.train_steps
         for i in range(n):

@@ -1,14 +1,15 @@
 """What the sink receives each epoch: the members' episode counters, update statistics, metrics.
 
-The update statistics (train/*, aux/*, grads/*) are per-step (S,) tensors summed without a
-host sync until the epoch ends; they are means over the epoch's last train cycle, as the
-original code logs them. Names and meanings of the keys: docs/metrics.md.
+The update statistics (train/*, aux/*, grads/*) are per-step tensors, (S,) or an aux group's
+(its members,), summed without a host sync until the epoch ends; they are means over the epoch's
+last train cycle, as the original code logs them. Names and meanings of the keys: docs/metrics.md.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,24 +34,31 @@ class MemberRuntime:
 
 
 class CycleStats:
-    """Sums of a train cycle's per-step (S,) statistics, kept as tensors until the epoch ends (no syncs)."""
+    """Sums of a train cycle's per-step statistics, kept as tensors until the epoch ends (no syncs).
+
+    An update reports pieces (start, stop, stats): the main step's over every member, each aux
+    group's over its own members [start, stop), so a member's means hold only its own keys."""
 
     def __init__(self, members: int) -> None:
         self.members = members
-        self.sums: dict[str, Tensor] = {}
-        self.counts: dict[str, int] = {}
+        self.sums: dict[tuple[int, int, str], Tensor] = {}
+        self.counts: dict[tuple[int, int, str], int] = {}
         self.ok: Tensor | None = None
         self.noise: list[np.ndarray] = []
 
-    def add(self, stats: dict[str, Tensor]) -> None:
-        for k, v in stats.items():
-            if k == "health":  # 0 while the losses are finite, NaN once any step's was not
-                self.ok = v if self.ok is None else self.ok + v
-            elif k in self.sums:
-                self.sums[k] = self.sums[k] + v
-                self.counts[k] += 1
-            else:
-                self.sums[k], self.counts[k] = v, 1
+    def add(self, pieces: Iterable[tuple[int, int, dict[str, Tensor]]]) -> None:
+        for start, stop, stats in pieces:
+            for k, v in stats.items():
+                if k == "health":  # 0 while the losses are finite, NaN once any step's was not
+                    assert (start, stop) == (0, self.members), "health is the main step's, every member's"
+                    self.ok = v if self.ok is None else self.ok + v
+                    continue
+                key = (start, stop, k)
+                if key in self.sums:
+                    self.sums[key] = self.sums[key] + v
+                    self.counts[key] += 1
+                else:
+                    self.sums[key], self.counts[key] = v, 1
 
     def add_noise(self, d: np.ndarray) -> None:
         self.noise.append(d)
@@ -59,7 +67,9 @@ class CycleStats:
         return np.ones(self.members, bool) if self.ok is None else torch.isfinite(self.ok).numpy()
 
     def means(self, s: int) -> dict[str, float]:
-        out = {k: float(v[s]) / self.counts[k] for k, v in self.sums.items()}
+        out = {
+            k: float(v[s - a]) / self.counts[(a, b, k)] for (a, b, k), v in self.sums.items() if a <= s < b
+        }
         if self.noise:
             out["noise/distance"] = float(np.mean([d[s] for d in self.noise]))
         return out

@@ -227,7 +227,7 @@ def update(ag: PackAgent, b: TrainBatch) -> Step:
         for opt, _ in opts.values():
             if opt is not None:
                 del opt.step  # the class's method again
-    return Step(grads, sets, params(ag), set(stats))
+    return Step(grads, sets, params(ag), {k for piece in stats for k in piece.stats})
 
 
 def train(ag: PackAgent, case: Case, updates: int) -> None:

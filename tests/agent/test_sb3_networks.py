@@ -115,7 +115,7 @@ def test_critic_l2_zero_has_no_term_on_either_path() -> None:
     for backprop in ("manual", "autograd"):
         ag = agent(tiny(ddpg__critic_l2=0.0, ddpg__backprop=backprop))
         assert ag.objective.l2 == {} and ag.objective.critic_l2(ag.nets.critic.params) is None
-        stats = ag.update(batch(), record=True)
+        stats = ag.update(batch(), record=True)[0].stats  # the main step's
         assert torch.isfinite(stats["train/loss_critic"]).all()
 
 

@@ -82,8 +82,8 @@ def test_a_pack_gives_each_member_its_solo_curve_bit_for_bit(
         assert_same(curves(pack, member), curves(solo, 0))
 
 
-def test_pack_members_must_differ_only_in_seed() -> None:
-    with pytest.raises(PackError, match="differ only in seed"):
+def test_pack_members_must_agree_on_the_main_step() -> None:
+    with pytest.raises(PackError, match=r"member 1 differs from member 0 in ddpg\.tau \(0\.01 vs 0\.001\)"):
         PackTrainer([tiny(seed=0), tiny(seed=1, ddpg__tau=0.01)], MemorySink())
 
 
@@ -245,8 +245,8 @@ def test_huge_finite_losses_are_not_divergence_but_a_non_finite_one_is() -> None
     bad = torch.tensor([1.0, float("inf"), float("nan")])
     acc = CycleStats(3)
     for _ in range(50):  # a cycle's train steps
-        acc.add({"health": health(big, big)})
+        acc.add([(0, 3, {"health": health(big, big)})])
     assert acc.finite().tolist() == [True, True, True]
-    acc.add({"health": health(big, bad)})
+    acc.add([(0, 3, {"health": health(big, bad)})])
     assert acc.finite().tolist() == [True, False, False]
     assert not torch.isfinite(health(bad, big)[1:]).any()  # either loss counts

@@ -84,6 +84,6 @@ def describe(
     diag = ""
     if diagnostics is not None:
         diag = f", {diagnostics.name} ({diagnostics.ops}) on the one diagnostics step per epoch"
-    if main is aux:
+    if (main.name, main.ops) == (aux.name, aux.ops):  # one path (or an aux group's own copy of it)
         return f"main and aux steps: {how('main', main)}{diag}"
     return f"main step: {how('main', main)}; aux step: {how('aux', aux)}{diag}"

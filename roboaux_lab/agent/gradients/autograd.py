@@ -87,6 +87,7 @@ class AutogradPath:
             if "critic" in aux:
                 critic_loss = critic_loss + aux["critic"]
         flat_c, flat_a = self._grads_of([(critic_loss, optim.critic_sets), (actor_loss, optim.actor_sets)])
+        assert optim.main is not None, "an aux group's path has no main step"
         optim.main.step(flat_a + flat_c)  # the optimiser's order: actor sets, then critic
         stats: dict[str, Tensor] = {"health": diagnostics.health(critic_raw.detach(), actor_raw.detach())}
         if record:

@@ -52,27 +52,35 @@ class ManualPath:
         self.cfg, self.nets, self.objective, self.optim = cfg, nets, objective, optim
         assert nets.stacked_reprs, "the manual path needs the (4, S, P) representation bank (supports())"
         s = self.members = nets.members
-        rshape = nets.actor.repr.shapes
-        # the banks' rows as stacked parameters: [actor', actor, critic, critic'] representations,
-        # [actor', actor] and [critic, critic'] heads
-        self.reprs = flat_views(nets.repr_bank.view(4 * s, -1), rshape)
-        self.actor_heads = flat_views(nets.actor_bank.view(2 * s, -1), nets.actor.head.shapes)
-        self.critic_heads = flat_views(nets.critic_bank.view(2 * s, -1), nets.critic.head.shapes)
-        # the aux owners' representations, stacked (actor members, then critic members)
+        self.rshape = rshape = nets.actor.repr.shapes
+        if optim.main is not None:  # an aux group of a mixed pack has no main step (row views)
+            # the banks' rows as stacked parameters: [actor', actor, critic, critic']
+            # representations, [actor', actor] and [critic, critic'] heads
+            self.reprs = flat_views(nets.repr_bank.view(4 * s, -1), rshape)
+            self.actor_heads = flat_views(nets.actor_bank.view(2 * s, -1), nets.actor.head.shapes)
+            self.critic_heads = flat_views(nets.critic_bank.view(2 * s, -1), nets.critic.head.shapes)
+            # the online members' views, sliced once (the banks never move)
+            self.online_reprs = _rows(self.reprs, s, 3 * s)  # [actor, critic]
+            self.online_critic_head = _rows(self.critic_heads, s)
+            self.online_actor_head = _rows(self.actor_heads, s, 2 * s)
+            # c/2 ||W||^2 over the critic's kernels as one coefficient per float of its buffers
+            self.l2 = [(f, _coefficients(f, objective.l2)) for f in nets.critic.parts]
+        # the aux owners' representations, stacked (actor members, then critic members): views
+        # where the rows are adjacent; in a row view of a pack the two owners' rows are not, and
+        # a reshape would copy once and go stale, so aux() gathers them at every step
         rows = [PackNets.REPR_ROWS.index(o) for o in objective.owners] or [1]
-        owner_bank = nets.repr_bank[min(rows) : max(rows) + 1]
-        self.owner_repr = flat_views(owner_bank.reshape(-1, owner_bank.shape[-1]), rshape)
-        # the online members' views, sliced once (the banks never move)
-        self.online_reprs = _rows(self.reprs, s, 3 * s)  # [actor, critic]
-        self.online_critic_head = _rows(self.critic_heads, s)
-        self.online_actor_head = _rows(self.actor_heads, s, 2 * s)
-        # c/2 ||W||^2 over the critic's kernels as one coefficient per float of its buffers
-        self.l2 = [(f, _coefficients(f, objective.l2)) for f in nets.critic.parts]
+        self.owner_bank = nets.repr_bank[min(rows) : max(rows) + 1]
+        adjacent = self.owner_bank.is_contiguous()
+        self.owner_repr = self._owner_views() if adjacent else None
         self.identity_grads = type(objective.norm).grads is Stateless.grads  # no gradient transform
         self.loss_names = list(objective.losses)
         w, ratio = objective.weights, objective.aux_ratio
         names, norm = self.loss_names, objective.norm
         self.term_weights = term_weights(names, norm, weights=w, aux_ratio=ratio) if names else None
+
+    def _owner_views(self) -> Params:
+        bank = self.owner_bank
+        return flat_views(bank.reshape(-1, bank.shape[-1]), self.rshape)  # a copy if not contiguous
 
     @classmethod
     def supports(cls, cfg: RunConfig) -> str | None:
@@ -103,6 +111,8 @@ class ManualPath:
 
     def main(self, b: TrainBatch, record: bool) -> MainResult:
         cfg, nets, s, norm = self.cfg, self.nets, self.members, self.objective.norm
+        main_adam = self.optim.main
+        assert main_adam is not None, "an aux group's path has no main step"
         n, width = b.obs0.shape[1], cfg.net.width
         with torch.no_grad():
             obs4 = torch.cat([b.obs1, b.obs0, b.obs0, b.obs1])
@@ -151,7 +161,7 @@ class ManualPath:
                     flat_c[i] = torch.addcmul(flat_c[i], f.flat, coef * _times(d_c, 2.0, coef))
             flat_a = self._normalised(self.optim.actor_sets, flat_a)
             flat_c = self._normalised(self.optim.critic_sets, flat_c)
-            self.optim.main.step(flat_a + flat_c)
+            main_adam.step(flat_a + flat_c)
         stats: dict[str, Tensor] = {"health": health(critic_raw, actor_raw)}
         if record:
             stats["train/loss_critic"] = critic_raw
@@ -189,7 +199,8 @@ class ManualPath:
         names = ["z0"] + [z for z in ("z1", "zk", "zk1") if z in obj.needs]
         with torch.no_grad():
             x = _inputs(b, names)
-            z, tape = bp.representation_fwd(self.owner_repr, torch.cat([x] * k) if k > 1 else x)
+            owner_repr = self.owner_repr if self.owner_repr is not None else self._owner_views()
+            z, tape = bp.representation_fwd(owner_repr, torch.cat([x] * k) if k > 1 else x)
             # owners on a leading axis (k, S, ...): the batch data broadcast over it, unrepeated
             zs = dict(zip(names, z.view(k, s, *z.shape[1:]).split(b.obs0.shape[1], 2), strict=True))
             t = PairTerms(
@@ -213,7 +224,7 @@ class ManualPath:
             g4 = g_z.view(k, s, len(names) * rows, -1)
             z_grads(t, total, {zn: g4[:, :, i * rows : (i + 1) * rows] for i, zn in enumerate(names)})
             g_r: dict[str, Tensor] = {}
-            bp.representation_bwd(self.owner_repr, tape, g_z, g_r)
+            bp.representation_bwd(owner_repr, tape, g_z, g_r)
             flat = self.nets.actor.repr.flatten([g_r[key] for key in repr_keys(self.nets.critic.params)])
             flats = self._normalised(optim.aux_sets, list(flat.split(s)))
             optim.aux.step(flats)
