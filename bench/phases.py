@@ -137,7 +137,8 @@ def _instrument(t: PackTrainer, clock: Clock) -> None:
     _patch(a, "update", clock, "RL update")
     _patch(a.main_path, "main", clock, "RL update")
     _patch(a.nets, "soft_update", clock, "RL update")
-    for path in {id(p): p for p in (a.aux_path, a.autograd) if p is not None}.values():
+    # each arm's aux step (its configured path, and autograd for the diagnosed last step)
+    for path in {id(p): p for g in a.groups for p in (g.path, g.autograd)}.values():
         _patch(path, "aux", clock, "aux step")
     _patch(t, "_check_divergence", clock, "metrics/diagnostics")
     _patch(t.sink, "log_epoch", clock, "metrics/diagnostics")
