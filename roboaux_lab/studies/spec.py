@@ -34,6 +34,9 @@ and every arm resolved with :func:`roboaux_lab.config.make_config`, so unknown c
 and normaliser names and out-of-range values fail here. Each error is a :class:`StudyError` that
 names the file, the field and the valid choices. Command-line changes (``--budget``,
 ``--profile``, ``--set``) are :func:`roboaux_lab.studies.overriding.with_overrides`.
+
+A file with a ``[search]`` table is a sweep (:mod:`roboaux_lab.studies.sweep`): :func:`study_files`
+leaves it out and :func:`load_study` refuses it in one line that points to ``roboaux tune run``.
 """
 
 from __future__ import annotations
@@ -137,8 +140,23 @@ class StudySpec:
 
 
 def study_files(studies_dir: Path) -> list[Path]:
-    """The study files in a folder, sorted by name."""
-    return sorted(studies_dir.glob("*.toml")) if studies_dir.is_dir() else []
+    """The study files in a folder, sorted by name; sweeps (files with ``[search]``) are left out:
+    ``roboaux tune`` runs those (:mod:`roboaux_lab.studies.sweep`)."""
+    files = sorted(studies_dir.glob("*.toml")) if studies_dir.is_dir() else []
+    return [p for p in files if not is_sweep_file(p)]
+
+
+def is_sweep_file(path: Path) -> bool:
+    """Whether a TOML file holds a sweep (a ``[search]`` table); an unreadable file is no sweep, so
+    ``study list`` still shows it as an invalid study."""
+    try:
+        return is_sweep(tomllib.loads(path.read_text()))
+    except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError):
+        return False
+
+
+def is_sweep(data: Mapping[str, Any]) -> bool:
+    return "search" in data
 
 
 def resolve_study(name_or_path: str | Path, studies_dir: Path) -> Path:
@@ -196,6 +214,11 @@ def parse_study(data: Mapping[str, Any], *, source: str, stem: str | None = None
         source: How errors name the file.
         stem: The file name without ``.toml``: the default name, which ``name`` must equal.
     """
+    if is_sweep(data):
+        raise StudyError(
+            f"{source}: a sweep ([search]), not a study: run it with `roboaux tune run {stem or source}` "
+            "(tune status, tune best, report tune)"
+        )
     unknown = [k for k in data if k not in FIELDS]
     if unknown:
         raise StudyError(f"{source}: unknown field {unknown[0]!r}; valid: {', '.join(FIELDS)}")

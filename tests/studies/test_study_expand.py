@@ -8,7 +8,7 @@ import pytest
 from study_helpers import REPO_STUDIES, THESIS_STUDIES
 
 from roboaux_lab.agent.envs import THESIS_ENVS
-from roboaux_lab.studies import JobSpec, cells, estimate, expand, load_study, with_overrides
+from roboaux_lab.studies import JobSpec, cells, estimate, expand, load_study, study_files, with_overrides
 from roboaux_lab.studies.packs import plan_packs
 
 COUNTS = {"actor-critic": 4, "individual-losses": 72, "joint-losses": 24, "normalisers": 7}
@@ -25,7 +25,8 @@ def _jobs(name: str) -> list[JobSpec]:
 
 
 def test_the_studies_folder_holds_exactly_the_thesis_studies() -> None:
-    assert sorted(p.stem for p in REPO_STUDIES.glob("*.toml")) == sorted(THESIS_STUDIES)
+    # sweeps (files with [search]) live beside them; study_files leaves them out
+    assert sorted(p.stem for p in study_files(REPO_STUDIES)) == sorted(THESIS_STUDIES)
 
 
 @pytest.mark.parametrize("name", THESIS_STUDIES)
