@@ -1,4 +1,4 @@
-"""Peak RSS of one full-budget Humanoid-v5 member with a full 1e6-transition replay.
+"""Peak RSS of a full-budget Humanoid-v5 pack (one member, or ``--members N``) with full 1e6-row replays.
 
 No million real steps: a PackTrainer is built as a full-budget run builds it (Humanoid-v5, all
 four aux losses, replay_size 1,000,000, eval env included), then its replay is filled directly
@@ -14,8 +14,20 @@ then it runs one rollout cycle and a few train cycles, and writes checkpoints to
 Peak RSS is the kernel's high-water mark (``ru_maxrss``) read after each phase, cross-checked
 by a psutil thread sampling RSS every 5 ms.
 
-    .venv/bin/python bench/memory.py          # 1e6 transitions: ~1 min, ~5 GB RAM peak, ~1.5 GB temp disk
-    .venv/bin/python bench/memory.py --quick    # 100,000 transitions
+With ``--members N`` the pack has N members (seeds 0..N-1: the same shapes as any mixed pack), each
+replay filled, each checkpointed in full and resumed, one after another as the trainer does; the
+report then gives the pack's peak and its cost per member, what runner/memory.py's
+``pack_bytes`` estimates for it, and the largest pack the runner forms on this machine.
+
+Measured (2-core dev machine, 23.5 GiB): one member peaks at 1.86 GB RSS in every phase; the full
+checkpoint and the resume add nothing (rows go from the ring to the files with ``tofile`` and come
+back with ``readinto``: no copy). What grows while a full checkpoint is written is the page cache
+(the 1.5 GB of files, reclaimable), not the process: a pack of N peaks at N x a member plus the
+process once, not N x (member + files).
+
+    .venv/bin/python bench/memory.py                # 1e6 transitions: ~1 min, 1.9 GB RSS, ~1.5 GB temp disk
+    .venv/bin/python bench/memory.py --quick        # 100,000 transitions
+    .venv/bin/python bench/memory.py --members 5    # a pack of 5: ~4 min, ~8 GB RSS, ~7.5 GB temp disk
 """
 
 from __future__ import annotations
@@ -47,6 +59,7 @@ torch.set_num_threads(1)
 
 from roboaux_lab.agent.envs import make_env  # noqa: E402
 from roboaux_lab.config import make_config  # noqa: E402
+from roboaux_lab.runner.memory import PROCESS_BYTES, RAM_SHARE, member_bytes, pack_bytes  # noqa: E402
 from roboaux_lab.train import checkpoint as ckpt  # noqa: E402
 from roboaux_lab.train.loop import PackTrainer  # noqa: E402
 from roboaux_lab.train.metrics import CycleStats  # noqa: E402
@@ -61,6 +74,7 @@ GB, GIB, MB = 1e9, 2**30, 1e6
 
 
 # --- RSS --------------------------------------------------------------------------------------
+
 
 def peak_rss() -> int:
     """High-water RSS of this process in bytes (ru_maxrss is KiB on Linux, bytes on macOS)."""
@@ -112,6 +126,7 @@ class Phase:
 
 # --- filling the replay -----------------------------------------------------------------------
 
+
 @dataclass
 class Pool:
     obs: np.ndarray
@@ -135,8 +150,15 @@ def collect_pool(trainer: PackTrainer, steps: int, seed: int = 0) -> Pool:
     while True:
         a = rng.uniform(-1.0, 1.0, trainer.act_dim).astype(np.float32)
         obs1, r, term, trunc, _ = env.step(trainer.centre + trainer.half * a)
-        for k, v in (("obs", obs), ("act", a), ("rew", r), ("term", term), ("trunc", trunc),
-                     ("next_obs", obs1), ("episode", ep)):
+        for k, v in (
+            ("obs", obs),
+            ("act", a),
+            ("rew", r),
+            ("term", term),
+            ("trunc", trunc),
+            ("next_obs", obs1),
+            ("episode", ep),
+        ):
             rows[k].append(v)
         if term or trunc:
             ep += 1
@@ -147,9 +169,12 @@ def collect_pool(trainer: PackTrainer, steps: int, seed: int = 0) -> Pool:
             obs = obs1
     env.close()
     return Pool(
-        obs=np.asarray(rows["obs"], np.float32), act=np.asarray(rows["act"], np.float32),
-        rew=np.asarray(rows["rew"], np.float32), term=np.asarray(rows["term"], bool),
-        trunc=np.asarray(rows["trunc"], bool), next_obs=np.asarray(rows["next_obs"], np.float32),
+        obs=np.asarray(rows["obs"], np.float32),
+        act=np.asarray(rows["act"], np.float32),
+        rew=np.asarray(rows["rew"], np.float32),
+        term=np.asarray(rows["term"], bool),
+        trunc=np.asarray(rows["trunc"], bool),
+        next_obs=np.asarray(rows["next_obs"], np.float32),
         episode=np.asarray(rows["episode"], np.int64),
     )
 
@@ -206,13 +231,21 @@ def replay_sizes(trainer: PackTrainer, s: int = 0) -> list[dict[str, Any]]:
         a = getattr(rp, name)
         row = a[s, 0].nbytes
         rows = {"final_obs": finals, "fidx": rp.capacity}.get(name, stored)
-        out.append({"name": name, "dtype": str(a.dtype), "shape": list(a.shape),
-                    "allocated": int(a[s].nbytes), "touched": int(rows * row)})
+        out.append(
+            {
+                "name": name,
+                "dtype": str(a.dtype),
+                "shape": list(a.shape),
+                "allocated": int(a[s].nbytes),
+                "touched": int(rows * row),
+            }
+        )
     return out
 
 
-def sb3_replay_bytes(obs_dim: int, act_dim: int, obs_dtype: np.dtype, act_dtype: np.dtype,
-                     capacity: int = CAPACITY) -> dict[str, int]:
+def sb3_replay_bytes(
+    obs_dim: int, act_dim: int, obs_dtype: np.dtype, act_dtype: np.dtype, capacity: int = CAPACITY
+) -> dict[str, int]:
     """What SB3's ReplayBuffer (n_envs=1, optimize_memory_usage=False) allocates: observations
     and next_observations in the observation space's dtype (float64 for MuJoCo), actions in
     the action dtype, rewards / dones / timeouts float32."""
@@ -238,19 +271,24 @@ def sb3_check(obs_space: Any, act_space: Any, capacity: int) -> int | None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # its "not enough memory" warning: we never fill it
         buf = ReplayBuffer(capacity, obs_space, act_space, device="cpu")
-    total = sum(getattr(buf, k).nbytes for k in
-                ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"))
+    total = sum(
+        getattr(buf, k).nbytes
+        for k in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+    )
     del buf
     return int(total)
 
 
 # --- the run ----------------------------------------------------------------------------------
 
+
 def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def run(n: int, train_cycles: int, pool_steps: int, tmp_root: Path | None) -> dict[str, Any]:
+def run(
+    n: int, train_cycles: int, pool_steps: int, tmp_root: Path | None, members: int = 1
+) -> dict[str, Any]:
     sampler = RssSampler()
     phases: list[Phase] = []
     t = time.perf_counter()
@@ -261,34 +299,50 @@ def run(n: int, train_cycles: int, pool_steps: int, tmp_root: Path | None) -> di
         rss, sampled, maxrss = sampler.rss(), sampler.peak, peak_rss()
         before = phases[-1].peak if phases else 0
         raised = maxrss if maxrss > (phases[-1].maxrss if phases else 0) else 0
-        phases.append(Phase(name, now - t, rss, sampled, maxrss, max(before, rss, sampled, maxrss),
-                            max(rss, sampled, raised)))
+        phases.append(
+            Phase(
+                name,
+                now - t,
+                rss,
+                sampled,
+                maxrss,
+                max(before, rss, sampled, maxrss),
+                max(rss, sampled, raised),
+            )
+        )
         p = phases[-1]
         log(f"  {name:<58} rss {p.rss / MB:8,.0f} MB  peak {p.peak / MB:8,.0f} MB  [{p.seconds:5.1f}s]")
         sampler.reset()
         t = time.perf_counter()
 
     mark("imports (torch, gymnasium, roboaux_lab)")
-    cfg = make_config(budget="full", overrides={"env.id": ENV_ID, "aux.losses": list(AUX),
-                                                "ddpg.replay_size": CAPACITY, "seed": 0})
-    trainer = PackTrainer([cfg], MemorySink())
-    mark("PackTrainer (1 member, envs, networks, empty 1e6 replay)")
+    cfgs = [
+        make_config(
+            budget="full",
+            overrides={"env.id": ENV_ID, "aux.losses": list(AUX), "ddpg.replay_size": CAPACITY, "seed": s},
+        )
+        for s in range(members)
+    ]
+    cfg = cfgs[0]
+    trainer = PackTrainer(cfgs, MemorySink())
+    mark(f"PackTrainer ({members} member{'s' * (members > 1)}, envs, networks, empty 1e6 replays)")
     pool = collect_pool(trainer, pool_steps)
     mark(f"real transition pool ({len(pool.obs):,} random-action steps)")
-    fill_replay(trainer, n, pool)
-    mark(f"replay filled to {n:,} transitions")
+    for s in range(members):
+        fill_replay(trainer, n, pool, s)
+    mark(f"replay{'s' * (members > 1)} filled to {n:,} transitions" + (" each" if members > 1 else ""))
     touched_after_fill = sum(r["touched"] for r in replay_sizes(trainer))
 
     lp = cfg.loop
     trainer.cycles_done = lp.warmup_cycles + 1  # past the warm-up, as in any later epoch
-    ep_r: list[list[float]] = [[]]
-    ep_l: list[list[int]] = [[]]
-    acts: list[list[np.ndarray]] = [[]]
+    ep_r: list[list[float]] = [[] for _ in cfgs]
+    ep_l: list[list[int]] = [[] for _ in cfgs]
+    acts: list[list[np.ndarray]] = [[] for _ in cfgs]
     trainer._rollout(ep_r, ep_l, acts)
     torch.set_grad_enabled(True)
     for c in range(train_cycles):
         last = c == train_cycles - 1
-        trainer._train_cycle(CycleStats(1), grads=last, diagnose=last and lp.diag_every_epoch)
+        trainer._train_cycle(CycleStats(members), grads=last, diagnose=last and lp.diag_every_epoch)
     mark(f"1 rollout cycle + {train_cycles} train cycles ({train_cycles * lp.train_steps} updates)")
     peak_training = phases[-1].peak
 
@@ -300,22 +354,27 @@ def run(n: int, train_cycles: int, pool_steps: int, tmp_root: Path | None) -> di
     try:
         # 1. incremental, as designed: only the last epoch's rows are new
         state = member_state(trainer, 0)
-        state["replay_saved"] = {"count": count - epoch_steps,
-                                 "final_count": final_count - int((rp.fidx[0, last_rows] >= 0).sum())}
+        state["replay_saved"] = {
+            "count": count - epoch_steps,
+            "final_count": final_count - int((rp.fidx[0, last_rows] >= 0).sum()),
+        }
         ckpt.save_member(tmp / "incremental", state, rp, 0)
         mark(f"checkpoint, incremental (last epoch's {epoch_steps:,} rows)")
         peak_incremental = phases[-1].peak
-        # 2. a full checkpoint: every row appended at once
-        state = member_state(trainer, 0)
-        state["replay_saved"] = {"count": 0, "final_count": 0}
-        ckpt.save_member(tmp / "full", state, rp, 0)
-        mark(f"checkpoint, full (all {count:,} rows at once)")
+        # 2. a full checkpoint: every row appended at once, member after member as save_checkpoints does
+        for s in range(members):
+            state = member_state(trainer, s)
+            state["replay_saved"] = {"count": 0, "final_count": 0}
+            ckpt.save_member(tmp / f"full{s}", state, rp, s)
+        each = " of each member" if members > 1 else ""
+        mark(f"checkpoint, full (all {count:,} rows at once{each})")
         peak_as_called = phases[-1].peak
-        files = {p.name: p.stat().st_size for p in sorted((tmp / "full").rglob("*")) if p.is_file()}
-        # 3. resume: refill the ring from the full files
-        saved = ckpt.load_member(tmp / "full")["replay_saved"]
-        ckpt.load_replay(tmp / "full", rp, 0, saved)
-        mark(f"resume: load_replay of {saved['count']:,} rows")
+        files = {p.name: p.stat().st_size for p in sorted((tmp / "full0").rglob("*")) if p.is_file()}
+        # 3. resume: refill the rings from the full files
+        for s in range(members):
+            saved = ckpt.load_member(tmp / f"full{s}")["replay_saved"]
+            ckpt.load_replay(tmp / f"full{s}", rp, s, saved)
+        mark(f"resume: load_replay of {saved['count']:,} rows{each}")
         peak_resume = phases[-1].peak
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -325,17 +384,28 @@ def run(n: int, train_cycles: int, pool_steps: int, tmp_root: Path | None) -> di
     obs_dim, act_dim = trainer.obs_dim, trainer.act_dim
     sb3 = sb3_replay_bytes(obs_dim, act_dim, env.observation_space.dtype, env.action_space.dtype)
     return {
-        "n": n, "capacity": CAPACITY, "obs_dim": obs_dim, "act_dim": act_dim,
-        "episodes_stored": int(rp.final_count[0]), "train_cycles": train_cycles,
-        "phases": [vars(p) for p in phases], "replay": replay_sizes(trainer),
+        "members": members,
+        "estimate": pack_bytes(cfgs, obs_dim, act_dim),
+        "member_estimate": member_bytes(cfg, obs_dim, act_dim),
+        "n": n,
+        "capacity": CAPACITY,
+        "obs_dim": obs_dim,
+        "act_dim": act_dim,
+        "episodes_stored": int(rp.final_count[0]),
+        "train_cycles": train_cycles,
+        "phases": [vars(p) for p in phases],
+        "replay": replay_sizes(trainer),
         "touched_after_fill": touched_after_fill,
         "fill_rss_delta": phases[3].rss - phases[2].rss,
-        "peak_training": peak_training, "peak_incremental": peak_incremental,
-        "peak_full_checkpoint": peak_as_called, "peak_resume": peak_resume,
+        "peak_training": peak_training,
+        "peak_incremental": peak_incremental,
+        "peak_full_checkpoint": peak_as_called,
+        "peak_resume": peak_resume,
         "sampled_peak_max": max(p.sampled_peak for p in phases),
         "maxrss_final": peak_rss(),
         "checkpoint_files": files,
-        "sb3": sb3, "sb3_total": sum(sb3.values()),
+        "sb3": sb3,
+        "sb3_total": sum(sb3.values()),
         "sb3_checked": sb3_check(env.observation_space, env.action_space, CAPACITY),
     }
 
@@ -346,31 +416,48 @@ def fmt(b: float) -> str:
 
 def report(res: dict[str, Any], meta: dict[str, Any]) -> None:
     n, cap = res["n"], res["capacity"]
-    print(f"\nroboaux-lab memory benchmark  {meta['date']}   {meta['cpu']}; python {meta['python']}, "
-          f"torch {meta['torch']}, numpy {meta['numpy']}")
-    print(f"one full-budget {ENV_ID} member (obs {res['obs_dim']}, act {res['act_dim']}), "
-          f"aux {', '.join(AUX)}, "
-          f"replay_size {cap:,}; replay filled with {n:,} real transitions "
-          f"({res['episodes_stored']:,} episodes)" + ("   [--quick]" if meta["quick"] else ""))
-    print(f"\n{'phase':<60}{'RSS at end':>13}{'psutil peak':>13}{'ru_maxrss':>12}{'peak so far':>14}"
-          f"{'time':>8}")
+    print(
+        f"\nroboaux-lab memory benchmark  {meta['date']}   {meta['cpu']}; python {meta['python']}, "
+        f"torch {meta['torch']}, numpy {meta['numpy']}"
+    )
+    k = res["members"]
+    who = "one full-budget member" if k == 1 else f"a pack of {k} full-budget members"
+    print(
+        f"{who} of {ENV_ID} (obs {res['obs_dim']}, act {res['act_dim']}), "
+        f"aux {', '.join(AUX)}, "
+        f"replay_size {cap:,}; each replay filled with {n:,} real transitions "
+        f"({res['episodes_stored']:,} episodes)" + ("   [--quick]" if meta["quick"] else "")
+    )
+    print(
+        f"\n{'phase':<60}{'RSS at end':>13}{'psutil peak':>13}{'ru_maxrss':>12}{'peak so far':>14}{'time':>8}"
+    )
     for p in res["phases"]:
-        print(f"{p['name']:<60}{p['rss'] / MB:>10,.0f} MB{p['sampled_peak'] / MB:>10,.0f} MB"
-              f"{p['maxrss'] / MB:>9,.0f} MB{p['peak'] / MB:>11,.0f} MB{p['seconds']:>7.1f}s")
-    print("(psutil peak: sampled every 5 ms within the phase; ru_maxrss: the kernel's high-water mark, "
-          "read at the phase's end)")
+        print(
+            f"{p['name']:<60}{p['rss'] / MB:>10,.0f} MB{p['sampled_peak'] / MB:>10,.0f} MB"
+            f"{p['maxrss'] / MB:>9,.0f} MB{p['peak'] / MB:>11,.0f} MB{p['seconds']:>7.1f}s"
+        )
+    print(
+        "(psutil peak: sampled every 5 ms within the phase; ru_maxrss: the kernel's high-water mark, "
+        "read at the phase's end)"
+    )
     fidx = res["replay"][REPLAY_FIELDS.index("fidx")]["touched"]
-    print(f"\nfill check: RSS grew {res['fill_rss_delta'] / MB:,.0f} MB while filling; the rows written hold "
-          f"{(res['touched_after_fill'] - fidx) / MB:,.0f} MB (fidx was already resident: np.full)")
+    print(
+        f"\nfill check: RSS grew {res['fill_rss_delta'] / MB:,.0f} MB while filling; the rows written hold "
+        f"{(res['touched_after_fill'] - fidx) / MB:,.0f} MB (fidx was already resident: np.full)"
+    )
     print(f"\n{'replay array (member 0)':<26}{'dtype':>8}{'allocated':>14}{'written':>14}")
     for r in res["replay"]:
         print(f"{r['name']:<26}{r['dtype']:>8}{r['allocated'] / MB:>11,.0f} MB{r['touched'] / MB:>11,.0f} MB")
     alloc = sum(r["allocated"] for r in res["replay"])
     touched = sum(r["touched"] for r in res["replay"])
-    print(f"{'total':<26}{'':>8}{alloc / MB:>11,.0f} MB{touched / MB:>11,.0f} MB"
-          "   (np.zeros pages cost RSS only once written)")
-    print("\ncheckpoint files written by the full save: "
-          + ", ".join(f"{k} {v / MB:,.1f} MB" for k, v in res["checkpoint_files"].items()))
+    print(
+        f"{'total':<26}{'':>8}{alloc / MB:>11,.0f} MB{touched / MB:>11,.0f} MB"
+        "   (np.zeros pages cost RSS only once written)"
+    )
+    print(
+        "\ncheckpoint files written by the full save: "
+        + ", ".join(f"{k} {v / MB:,.1f} MB" for k, v in res["checkpoint_files"].items())
+    )
 
     target = TARGET_BYTES
     ok = {True: "within", False: "OVER"}
@@ -387,31 +474,78 @@ def report(res: dict[str, Any], meta: dict[str, Any]) -> None:
         ("resume (load_replay of the full files)", names[7], max(train_peak, own[names[7]])),
     ]
     scale = cap / n
-    print(f"\npeak RSS vs the 2 GB target ({fmt(target)})" + (
-        f"; projected to {cap:,} transitions: +{per_row:,.0f} B per stored transition, transients above "
-        f"the training peak x{scale:g}" if n < cap else "") + ":")
+    if k > 1:  # the 2 GB target is one member's
+        pack_report(res, per_row)
+        return
+    print(
+        f"\npeak RSS vs the 2 GB target ({fmt(target)})"
+        + (
+            f"; projected to {cap:,} transitions: +{per_row:,.0f} B per stored transition, transients above "
+            f"the training peak x{scale:g}"
+            if n < cap
+            else ""
+        )
+        + ":"
+    )
     for label, _, b in rows:
         line = f"  {label:<48}{b / GB:6.2f} GB  {ok[b <= target]:>6} target"
         if n < cap:
             proj = train_proj + (b - train_peak) * scale
             line += f"   | projected {proj / GB:5.2f} GB  {ok[proj <= target]:>6} target"
         print(line)
-    print(f"  (whole run: psutil sampled peak {fmt(res['sampled_peak_max'])}, "
-          f"ru_maxrss {fmt(res['maxrss_final'])})")
-    print("  checkpoints append only the rows stored since the previous one, straight from the ring's "
-          "memory (tofile); a resume reads the files straight into the ring (readinto).")
-    print(f"\nSB3 ReplayBuffer for the same {cap:,} transitions "
-          f"(float64 obs and next_obs, {res['obs_dim']}-dim):")
+    print(
+        f"  (whole run: psutil sampled peak {fmt(res['sampled_peak_max'])}, "
+        f"ru_maxrss {fmt(res['maxrss_final'])})"
+    )
+    print(
+        "  checkpoints append only the rows stored since the previous one, straight from the ring's "
+        "memory (tofile); a resume reads the files straight into the ring (readinto)."
+    )
+    pack_report(res, per_row)
+    print(
+        f"\nSB3 ReplayBuffer for the same {cap:,} transitions "
+        f"(float64 obs and next_obs, {res['obs_dim']}-dim):"
+    )
     for k, v in res["sb3"].items():
         print(f"  {k:<20}{v / MB:>9,.0f} MB")
     chk = res["sb3_checked"]
-    print(f"  {'total':<20}{res['sb3_total'] / MB:>9,.0f} MB = {fmt(res['sb3_total']).strip()}"
-          + (f"; a real SB3 ReplayBuffer allocates {chk / MB:,.0f} MB" if chk else "")
-          + f"; roboaux's replay at {cap:,} transitions: {at_cap / MB:,.0f} MB "
-          + ("measured" if n >= cap else "projected") + f" ({res['sb3_total'] / at_cap:.1f}x less)")
+    print(
+        f"  {'total':<20}{res['sb3_total'] / MB:>9,.0f} MB = {fmt(res['sb3_total']).strip()}"
+        + (f"; a real SB3 ReplayBuffer allocates {chk / MB:,.0f} MB" if chk else "")
+        + f"; roboaux's replay at {cap:,} transitions: {at_cap / MB:,.0f} MB "
+        + ("measured" if n >= cap else "projected")
+        + f" ({res['sb3_total'] / at_cap:.1f}x less)"
+    )
     obs_only = res["sb3_total"] - res["sb3"]["next_observations"]
-    print(f"  (SB3 optimize_memory_usage=True drops next_observations: {fmt(obs_only).strip()}, "
-          "allowed only with handle_timeout_termination=False)")
+    print(
+        f"  (SB3 optimize_memory_usage=True drops next_observations: {fmt(obs_only).strip()}, "
+        "allowed only with handle_timeout_termination=False)"
+    )
+
+
+def pack_report(res: dict[str, Any], per_row: float) -> None:
+    """The pack's peak against runner/memory.py's estimate, and the largest pack the runner forms."""
+    k, n, cap = res["members"], res["n"], res["capacity"]
+    peak = max(res["sampled_peak_max"], res["maxrss_final"], *(p["peak"] for p in res["phases"]))
+    proj = peak + (cap - n) * per_row * k  # every member's rows up to the capacity
+    what = "measured" if n >= cap else f"projected to {cap:,} transitions each"
+    print(
+        f"\npack of {k}: peak RSS {fmt(proj)} ({what}); runner/memory.py pack_bytes estimates "
+        f"{fmt(res['estimate'])} ({res['estimate'] / proj:.2f}x)"
+    )
+    each = (proj - PROCESS_BYTES) / k
+    print(
+        f"  per member above the process ({PROCESS_BYTES / MB:,.0f} MB): {each / MB:,.0f} MB "
+        f"measured, member_bytes {res['member_estimate'] / MB:,.0f} MB"
+    )
+    ram = psutil.virtual_memory().total
+    budget = ram / 2 * RAM_SHARE
+    largest = max(1, int((budget - PROCESS_BYTES) // res["member_estimate"]))
+    print(
+        f"  the runner's largest full-budget {ENV_ID} pack here, 2 workers: {largest} members "
+        f"({RAM_SHARE:.0%} of {fmt(ram)} / 2 = {fmt(budget)} per worker; both workers at it: "
+        f"{fmt(2 * (PROCESS_BYTES + largest * res['member_estimate']))} by the estimate)"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -421,20 +555,29 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--train-cycles", type=int, default=3, help="train cycles of 50 updates (default 3)")
     p.add_argument("--tmp", type=Path, help="folder for the temporary checkpoints (default: system temp)")
     p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON")
+    p.add_argument("--members", type=int, default=1, help="pack members (default 1)")
     a = p.parse_args(argv)
     n = a.transitions or (100_000 if a.quick else CAPACITY)
-    if not 2_000 < n <= CAPACITY or a.train_cycles < 1:
-        p.error(f"--transitions must be in (2000, {CAPACITY}] and --train-cycles >= 1")
-    meta = {"date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-            "cpu": platform.processor() or platform.machine(), "python": platform.python_version(),
-            "torch": torch.__version__, "numpy": np.__version__, "quick": a.quick}
+    if not 2_000 < n <= CAPACITY or a.train_cycles < 1 or a.members < 1:
+        p.error(f"--transitions must be in (2000, {CAPACITY}], --train-cycles and --members >= 1")
+    meta = {
+        "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "cpu": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "quick": a.quick,
+    }
     try:
-        meta["cpu"] = next(line.split(":", 1)[1].strip() for line in
-                           Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("model name"))
+        meta["cpu"] = next(
+            line.split(":", 1)[1].strip()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith("model name")
+        )
     except (OSError, StopIteration):
         pass
-    log(f"memory benchmark: {ENV_ID}, {n:,} transitions")
-    res = run(n, a.train_cycles, 3_000, a.tmp)
+    log(f"memory benchmark: {ENV_ID}, {a.members} member(s), {n:,} transitions each")
+    res = run(n, a.train_cycles, 3_000, a.tmp, a.members)
     report(res, meta)
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)

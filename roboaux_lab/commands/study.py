@@ -61,7 +61,8 @@ Db = Annotated[
 ]
 Workers = Annotated[int, typer.Option(help="Worker processes.")]
 Pack = Annotated[
-    int | None, typer.Option(help="Most seeds per pack (default: an arm's seeds, bounded by memory).")
+    int | None,
+    typer.Option(help="Most jobs per pack (default: all jobs that may share one, bounded by memory)."),
 ]
 Retries = Annotated[int, typer.Option(help="Retries of a failed job.")]
 RunsDir = Annotated[Path, typer.Option(help="Where job folders (log, checkpoints, replay) go.")]
@@ -104,10 +105,23 @@ def _url(db: str | None) -> str:
     return resolve_url(db)
 
 
-def _pack(jobs: list[Any], workers: int, pack: int | None) -> int:
-    from roboaux_lab.runner.memory import default_pack_size
+def _sizes(jobs: list[Any], workers: int, pack: int | None) -> dict[str, int]:
+    from roboaux_lab.runner.memory import pack_sizes
 
-    return pack or default_pack_size(jobs, workers)
+    return pack_sizes(jobs, workers, pack)
+
+
+def _rates(url: str, jobs: list[Any]) -> Any:
+    """Per-env rates measured in the store from these jobs' trained epochs; the table elsewhere."""
+    from roboaux_lab.db import RunStore, StoreError
+    from roboaux_lab.studies.cost import Rates, store_step_seconds
+
+    try:
+        with RunStore(url) as store:
+            measured = store.member_rates([j.hash for j in jobs])
+    except StoreError:  # no database yet: nothing measured
+        measured = {}
+    return Rates({env: store_step_seconds(r.seconds, r.packs, r.member_steps) for env, r in measured.items()})
 
 
 @study_app.command("list")
@@ -136,20 +150,21 @@ def show(
     budget: Budget = None,
     profile: Profile = None,
     set_: Sets = None,
+    db: Db = None,
     workers: Workers = 2,
     pack: Pack = None,
     studies_dir: StudiesDir = None,
 ) -> None:
-    """Arms x envs x seeds, the job count and an estimated cost."""
+    """Arms x envs x seeds, the job count, the packs and an estimated cost (rates measured in the
+    store where it has trained epochs of these jobs, else the calibrated table)."""
     from roboaux_lab.commands import study_output
     from roboaux_lab.studies import estimate, expand
     from roboaux_lab.studies.packs import plan_packs
 
     spec = load(name, env, seeds, budget, studies_dir, profile, set_)
     jobs = expand(spec)
-    size = _pack(jobs, workers, pack)
-    packs = plan_packs(jobs, {j.pack_key: size for j in jobs})
-    Console().print(study_output.show(spec, jobs, estimate(packs, workers)))
+    packs = plan_packs(jobs, _sizes(jobs, workers, pack))
+    Console().print(study_output.show(spec, jobs, estimate(packs, workers, _rates(_url(db), jobs))))
 
 
 @study_app.command()
@@ -170,7 +185,7 @@ def plan(
     """Dry run: per cell, the jobs new / done / running / failed, and what `study run` would run."""
     from roboaux_lab.commands import study_output
     from roboaux_lab.db import RunStore
-    from roboaux_lab.runner.jobs import job_views, runnable_packs
+    from roboaux_lab.runner.jobs import job_views
     from roboaux_lab.studies import estimate, expand
     from roboaux_lab.studies.packs import plan_packs
 
@@ -178,7 +193,7 @@ def plan(
     jobs, url = expand(spec), _url(db)
     store = RunStore(url)
     views = job_views(store, jobs)
-    size = _pack(jobs, workers, pack)
+    sizes = _sizes(jobs, workers, pack)
     todo = [v.job for v in views if v.runnable(retries)]
     console = Console()
     console.print(f"[bold]{spec.store_name}[/] against {url}")
@@ -189,8 +204,8 @@ def plan(
             "the old version stay in the store under this study"
         )
     console.print(study_output.plan_table(views, retries, [a.label for a in spec.arms]))
-    cost = estimate(plan_packs(todo, {j.pack_key: size for j in todo}), workers) if todo else None
-    console.print(study_output.plan_summary(views, retries, runnable_packs(views, size, retries), size, cost))
+    cost = estimate(plan_packs(todo, sizes), workers, _rates(url, jobs)) if todo else None
+    console.print(study_output.plan_summary(views, retries, cost))
 
 
 @study_app.command()

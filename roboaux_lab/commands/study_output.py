@@ -16,7 +16,7 @@ from rich.text import Text
 
 from roboaux_lab.db import RunStore, StoreError
 from roboaux_lab.runner.jobs import PLAN_COLUMNS, JobView, RunningView, counts, eta_seconds, last_error
-from roboaux_lab.studies.cost import Cost, format_duration, format_steps
+from roboaux_lab.studies.cost import FULL_EPOCH_STEPS, Cost, format_duration, format_steps
 from roboaux_lab.studies.expand import JobSpec, cells, expand
 from roboaux_lab.studies.spec import StudySpec
 
@@ -50,17 +50,39 @@ def list_table(rows: Sequence[tuple[Path, StudySpec | Exception]]) -> Renderable
     return Group(*lines)
 
 
-def cost_line(cost: Cost) -> str:
+def packs_line(cost: Cost) -> str:
+    """Per env (in claim order), how many packs of which sizes: ``Ant-v5 4 x 4 + 1 x 2``."""
+    sizes: dict[str, dict[int, int]] = {}
+    for env, n in cost.packs:
+        sizes.setdefault(env, {})
+        sizes[env][n] = sizes[env].get(n, 0) + 1
+    parts = [
+        f"{env} " + " + ".join(f"{k} x {n}" for n, k in sorted(by.items(), reverse=True))
+        for env, by in sizes.items()
+    ]
+    return f"packs ({len(cost.packs)}, claimed costliest first): " + "; ".join(parts)
+
+
+def rates_line(cost: Cost) -> str:
+    """The seconds per member-epoch each env was costed at, and where they came from."""
     envs = dict.fromkeys(env for env, _ in cost.packs)
     rates = ", ".join(
-        f"{e.removesuffix('-v5')} {cost.rates.member_epoch_seconds(e):.1f} ({cost.rates.source(e)})"
+        f"{e.removesuffix('-v5')} {cost.rates.member_epoch_seconds(e):.2f} ({cost.rates.source(e)})"
         for e in envs
     )
+    return f"rates, seconds per member-epoch of {FULL_EPOCH_STEPS:,} env steps: {rates}"
+
+
+def cost_line(cost: Cost) -> str:
     return (
         f"cost: {format_steps(cost.env_steps)} env steps in {cost.jobs} jobs, {len(cost.packs)} packs; "
-        f"estimated time ~{format_duration(cost.seconds)} on {cost.workers} workers "
-        f"(at {rates} s per member-epoch of the full config)"
+        f"estimated time ~{format_duration(cost.seconds)} on {cost.workers} workers"
     )
+
+
+def cost_lines(cost: Cost) -> list[Text]:
+    """The packs, the rates (store or table) and the estimate, one line each."""
+    return [Text(packs_line(cost)), Text(rates_line(cost)), Text(cost_line(cost))]
 
 
 def show(spec: StudySpec, jobs: Sequence[JobSpec], cost: Cost) -> RenderableType:
@@ -93,7 +115,7 @@ def show(spec: StudySpec, jobs: Sequence[JobSpec], cost: Cost) -> RenderableType
     arms = Table("arm", "overrides", box=None, header_style="bold", padding=(0, 2))
     for arm in spec.arms:
         arms.add_row(arm.label, ", ".join(f"{k} = {_value(v)}" for k, v in arm.overrides.items()) or "(none)")
-    return Group(*lines, arms, Text(cost_line(cost)))
+    return Group(*lines, arms, *cost_lines(cost))
 
 
 def shared_lines(jobs: Sequence[JobSpec]) -> list[str]:
@@ -138,20 +160,18 @@ def plan_table(views: Sequence[JobView], max_retries: int, arms: Sequence[str] =
     return table
 
 
-def plan_summary(views: Sequence[JobView], max_retries: int, packs: int, pack: int, cost: Cost | None) -> str:
+def plan_summary(views: Sequence[JobView], max_retries: int, cost: Cost | None) -> RenderableType:
     todo = [v for v in views if v.runnable(max_retries)]
-    if not todo:
+    if not todo or cost is None:
         return f"nothing to run: all {len(views)} jobs are done, running, or have a stored reason why not"
     resume = sum(v.plan_state(max_retries) == "resume" for v in todo)
     retry = sum(v.plan_state(max_retries) == "retry" for v in todo)
     extra = ", ".join(
         x for x in (f"{resume} resume" if resume else "", f"{retry} retry" if retry else "") if x
     )
-    line = (
-        f"would run {len(todo)} of {len(views)} jobs{f' ({extra})' if extra else ''} in {packs} packs "
-        f"of up to {pack}"
-    )
-    return line + (f"; {cost_line(cost)}" if cost else "")
+    extra = f" ({extra})" if extra else ""
+    line = f"would run {len(todo)} of {len(views)} jobs{extra} in {_n(len(cost.packs), 'pack')}"
+    return Group(Text(line), *cost_lines(cost))
 
 
 def _age(seconds: float | None) -> str:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from roboaux_lab.runner.errors import RunnerError
 from roboaux_lab.runner.jobs import JobView, job_views
-from roboaux_lab.runner.memory import default_pack_size
+from roboaux_lab.runner.memory import pack_sizes
 from roboaux_lab.runner.options import RunEvents, RunOptions
 from roboaux_lab.runner.prune import prune_replay, prune_succeeded
 from roboaux_lab.runner.run import RunResult, prepare_study, run_study
@@ -19,8 +19,8 @@ __all__ = [
     "RunOptions",
     "RunResult",
     "RunnerError",
-    "default_pack_size",
     "job_views",
+    "pack_sizes",
     "prepare_study",
     "prune_replay",
     "prune_succeeded",

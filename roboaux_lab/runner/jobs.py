@@ -8,12 +8,13 @@ content-addressed), so a baseline finished by one study reads as done in every s
 from __future__ import annotations
 
 import datetime as dt
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from roboaux_lab.db import AttemptRecord, RunStore, StoreNotFoundError
 from roboaux_lab.db.queries import Latest, runnable
 from roboaux_lab.studies.expand import JobSpec
+from roboaux_lab.studies.packs import key_packs
 
 PLAN_COLUMNS = ("new", "done", "diverged", "running", "resume", "retry", "failed", "cancelled")
 
@@ -70,13 +71,9 @@ def counts(views: Sequence[JobView]) -> dict[str, int]:
     return out
 
 
-def runnable_packs(views: Sequence[JobView], pack: int, max_retries: int) -> int:
-    """How many claims of up to ``pack`` jobs it takes to start every runnable job."""
-    per_key: dict[str, int] = {}
-    for v in views:
-        if v.runnable(max_retries):
-            per_key[v.job.pack_key] = per_key.get(v.job.pack_key, 0) + 1
-    return sum(-(-n // max(pack, 1)) for n in per_key.values())
+def runnable_packs(views: Sequence[JobView], sizes: Mapping[str, int], max_retries: int) -> int:
+    """How many claims (of up to ``sizes[key]`` jobs of one pack key) start every runnable job."""
+    return len(key_packs([v.job for v in views if v.runnable(max_retries)], sizes))
 
 
 def last_error(views: Sequence[JobView]) -> tuple[JobView, AttemptRecord] | None:

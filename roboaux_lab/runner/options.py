@@ -15,7 +15,7 @@ from roboaux_lab.studies.expand import JobSpec
 class RunOptions:
     workers: int = 2
     pack: int | None = None
-    """Most jobs per pack; None: the seeds of one arm, bounded by the memory estimate."""
+    """Most jobs per pack (``--pack``); None: every job of a pack key, bounded by the memory estimate."""
     runs_dir: Path = Path("runner")
     max_retries: int = 2
     """Retries of a failed job (1 + max_retries tries in all)."""

@@ -31,7 +31,7 @@ import signal
 import socket
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.process import BaseProcess
 from pathlib import Path
@@ -63,11 +63,14 @@ class Coordinator:
         store: RunStore,
         study: str,
         jobs: Sequence[JobSpec],
-        pack: int,
+        sizes: Mapping[str, int],
+        order: Sequence[str],
         options: RunOptions,
         events: RunEvents,
     ) -> None:
-        self.store, self.study, self.jobs, self.pack = store, study, list(jobs), pack
+        self.store, self.study, self.jobs = store, study, list(jobs)
+        self.sizes, self.order = dict(sizes), tuple(order)
+        """The most members per pack by pack key, and the job hashes in claim order."""
         self.opts, self.events = options, events
         self.by_hash = {j.hash: j for j in self.jobs}
         self.host = socket.gethostname()
@@ -112,7 +115,7 @@ class Coordinator:
 
     def _refresh(self) -> None:
         views = job_views(self.store, self.jobs)
-        self.runnable = runnable_packs(views, self.pack, self.opts.max_retries)
+        self.runnable = runnable_packs(views, self.sizes, self.opts.max_retries)
         self.dirty = False
         self.events.study_progress(views)
 
@@ -152,8 +155,9 @@ class Coordinator:
                 study=self.study,
                 url=self.store.url,
                 runs_dir=self.runs_dir,
-                pack_max=self.pack,
+                pack_max=self.sizes,
                 job_filter=tuple(self.by_hash),
+                claim_order=self.order,
                 max_retries=self.opts.max_retries,
                 heartbeat_s=self.opts.heartbeat_s,
                 prune=self.opts.prune,

@@ -18,10 +18,11 @@ from types import FrameType
 from roboaux_lab.db import RunStore, init_db
 from roboaux_lab.runner.errors import RunnerError
 from roboaux_lab.runner.jobs import JobView, job_views
-from roboaux_lab.runner.memory import default_pack_size, env_dims
+from roboaux_lab.runner.memory import env_dims, pack_sizes
 from roboaux_lab.runner.options import NoEvents, RunEvents, RunOptions
 from roboaux_lab.runner.pool import Coordinator
 from roboaux_lab.studies.expand import JobSpec, expand
+from roboaux_lab.studies.packs import claim_order, plan_packs
 from roboaux_lab.studies.spec import StudySpec
 
 
@@ -31,7 +32,8 @@ class RunResult:
     """The study's name in the store."""
     views: tuple[JobView, ...]
     """Every job of the run, as it stands at the end."""
-    pack: int
+    sizes: dict[str, int]
+    """The most members per pack, by pack key."""
 
 
 def prepare_study(store: RunStore, spec: StudySpec) -> list[JobSpec]:
@@ -57,11 +59,12 @@ def run_study(
     store = RunStore(url)
     try:
         jobs = prepare_study(store, spec)
-        pack = options.pack or default_pack_size(jobs, options.workers)
-        coordinator = Coordinator(store, spec.store_name, jobs, pack, options, events or NoEvents())
+        sizes = pack_sizes(jobs, options.workers, options.pack)
+        order = claim_order(plan_packs(jobs, sizes))  # costliest packs first (studies/packs.py)
+        coordinator = Coordinator(store, spec.store_name, jobs, sizes, order, options, events or NoEvents())
         with _sigterm_as_interrupt():
             coordinator.run()
-        return RunResult(spec.store_name, tuple(job_views(store, jobs)), pack)
+        return RunResult(spec.store_name, tuple(job_views(store, jobs)), sizes)
     finally:
         store.close()
 

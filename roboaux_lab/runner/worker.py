@@ -13,6 +13,7 @@ import contextlib
 import os
 import signal
 import socket
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import FrameType
 from typing import Any
@@ -30,7 +31,8 @@ class WorkerTask:
     url: str
     runs_dir: str
     """Absolute; each job's folder is runs_dir / config_hash[:16]."""
-    pack_max: int
+    pack_max: int | Mapping[str, int]
+    """The most members per pack, by pack key (runner/memory.py pack_sizes)."""
     job_filter: tuple[str, ...]
     """The hashes this run may claim (the expanded study, with its overrides); empty: any job of the study."""
     max_retries: int
@@ -40,6 +42,8 @@ class WorkerTask:
     parent_pid: int = 0
     redirect_output: bool = True
     """Send the process's stdout and stderr (C level too) to the lead job's log.txt."""
+    claim_order: tuple[str, ...] = ()
+    """Job hashes in the order to claim them (studies/packs.py); empty: the study's order."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,6 +132,7 @@ def _claim_and_train(task: WorkerTask, queue: Any) -> None:
             pack_max=task.pack_max,
             job_filter=list(task.job_filter) or None,
             max_retries=task.max_retries,
+            order=list(task.claim_order) or None,
         )
         queue.put(Claimed(task.slot, os.getpid(), tuple((c.attempt_id, c.job_hash) for c in claimed)))
         if claimed:

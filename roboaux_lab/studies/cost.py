@@ -54,9 +54,20 @@ class Rates:
 TABLE = Rates({})
 
 
+def store_step_seconds(wall_s: float, packs: int, member_steps: int) -> float:
+    """Seconds per member env step from packs measured in a store: their wall time less the start
+    :func:`pack_seconds` charges each pack anyway (at least a tenth of the wall stays)."""
+    return max(wall_s - packs * PACK_START_S, 0.1 * wall_s) / max(member_steps, 1)
+
+
+def member_seconds(job: JobSpec, rates: Rates = TABLE) -> float:
+    """What one member's epochs add to its pack's time."""
+    return job.env_steps * rates.step_seconds(job.env)
+
+
 def pack_seconds(pack: Sequence[JobSpec], rates: Rates = TABLE) -> float:
     """The time one worker takes to train ``pack``: a start, then every member's epochs."""
-    return PACK_START_S + sum(j.env_steps * rates.step_seconds(j.env) for j in pack)
+    return PACK_START_S + sum(member_seconds(j, rates) for j in pack)
 
 
 def schedule(durations: Sequence[float], workers: int) -> float:

@@ -66,7 +66,15 @@ def test_plan_against_a_missing_database_says_everything_is_new_and_creates_noth
         "plan", "joint-losses", "--studies-dir", str(REPO_STUDIES), "--db", str(db), "--pack", "3"
     )
     assert code == 0, out
-    assert "would run 24 of 24 jobs in 8 packs of up to 3" in out
+    assert "would run 24 of 24 jobs in 8 packs" in out
+    # joint-losses packs the 6 arms x 1 seed of an env together (--pack 3: 2 packs of 3 per env),
+    # costliest env first, at the table's rates (no store)
+    flat = " ".join(out.split())
+    assert (
+        "packs (8, claimed costliest first): HumanoidStandup-v5 2 x 3; Humanoid-v5 2 x 3; "
+        "Ant-v5 2 x 3; HalfCheetah-v5 2 x 3"
+    ) in flat
+    assert "HumanoidStandup 3.90 (table)" in flat and "(store)" not in flat
     assert not db.exists()
 
 
@@ -123,6 +131,7 @@ def test_a_store_path_that_is_not_a_database_is_one_line_and_left_untouched(tmp_
         args = [command, "actor-critic", "--studies-dir", str(REPO_STUDIES), "--budget", "smoke"]
         code, out = _run(*args, "--db", f"sqlite:///{notes}")
         assert code == 2, out
-        assert out.strip().splitlines() == [f"error: {notes} is not a SQLite database (left untouched); "
-                                            "give a .sqlite file or a new path"], out
+        assert out.strip().splitlines() == [
+            f"error: {notes} is not a SQLite database (left untouched); give a .sqlite file or a new path"
+        ], out
     assert notes.read_text() == "a = 1\n" and sorted(p.name for p in tmp_path.iterdir()) == ["notes.toml"]

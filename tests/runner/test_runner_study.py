@@ -77,7 +77,7 @@ def test_an_overlapping_study_shares_the_common_jobs(ran: Ran) -> None:
         ["Pendulum-v1", "no", "aux", "2", "0", "2", "-"],
         ["Pendulum-v1", "tc", "2", "2", "0", "0,", "1"],
     ]
-    assert "would run 2 of 4 jobs in 1 packs" in plan
+    assert "would run 2 of 4 jobs in 1 pack" in plan
     out = ran.run(ran.b)
     assert "jobs: 4 succeeded" in out
     shared = {j.hash for j in ran.jobs(ran.a)} & {j.hash for j in ran.jobs(ran.b)}
@@ -97,7 +97,7 @@ def test_plan_shows_new_done_and_what_would_run(ran: Ran) -> None:
         ["Pendulum-v1", "no", "aux", "3", "1", "2", "2"],
         ["Pendulum-v1", "caus", "3", "1", "2", "2"],
     ]
-    assert "would run 2 of 6 jobs in 2 packs of up to 3" in plan
+    assert "would run 2 of 6 jobs in 1 pack" in plan
 
 
 def test_another_budget_is_its_own_study_in_the_store(ran: Ran) -> None:
