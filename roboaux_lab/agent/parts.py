@@ -91,7 +91,7 @@ class Net:
 def _row_net(net: Net, a: int, b: int, requires_grad: bool) -> Net:
     """Members [a, b) of ``net`` as a Net on the same memory: its buffers are row slices, its
     parameters leaf views of them (an update through either is the other's)."""
-    rows = {k: v.detach()[a:b] for k, v in net.params.items()}
+    rows = {k: v.detach()[a:b].clone() for k, v in net.params.items()}  # written back unchanged
     return Net(rows, requires_grad, net.repr.flat[a:b], net.head.flat[a:b])
 
 
