@@ -122,3 +122,15 @@ def test_two_study_runs_on_one_database_never_run_a_job_twice(tmp_path: Path) ->
         (att,) = store.attempts(job.hash)  # exactly one attempt each: claimed once, run once
         assert att.state == "succeeded"
         assert sorted(store.epoch_metrics(att.id)) == [1, 2]
+
+
+def test_show_costs_the_study_at_the_rates_its_store_measured(ran: Ran) -> None:
+    from roboaux_lab.studies.cost import FULL_EPOCH_STEPS, store_step_seconds
+
+    measured = ran.store.member_rates([j.hash for j in ran.jobs(ran.a)])["Pendulum-v1"]
+    assert measured.packs >= 1 and measured.member_epochs == 4 * 2  # 4 jobs x 2 epochs
+    rate = store_step_seconds(measured.seconds, measured.packs, measured.member_steps) * FULL_EPOCH_STEPS
+    out = " ".join(_invoke("show", str(ran.a), "--db", ran.url).split())
+    assert f"Pendulum-v1 {rate:.2f} (store)" in out
+    fresh = " ".join(_invoke("show", str(ran.a), "--db", str(ran.folder / "none.sqlite")).split())
+    assert "Pendulum-v1 2.50 (table)" in fresh
