@@ -33,10 +33,22 @@ ALLOWED: dict[str, set[str]] = {
     "train": {"agent", "losses", "stacked", "registry", "config", "names", "env_ids", "quiet"},
     "studies": {"config", "names", "env_ids"},
     "db": {"config", "names"},
-    "reports": {"db", "studies", "config", "names", "env_ids", "quiet", "version"},
+    # sweeps: Optuna over the store; executors that train live in commands
+    "tune": {"config", "names", "studies", "db"},
+    "reports": {"db", "studies", "tune", "config", "names", "env_ids", "quiet", "version"},
     "runner": {
-        "train", "agent", "losses", "stacked", "registry", "config", "names", "env_ids", "quiet",
-        "studies", "db", "version",
+        "train",
+        "agent",
+        "losses",
+        "stacked",
+        "registry",
+        "config",
+        "names",
+        "env_ids",
+        "quiet",
+        "studies",
+        "db",
+        "version",
     },
 }
 # the command layer sits above everything
@@ -56,6 +68,7 @@ BANNED: dict[str, tuple[str, ...]] = {
     "db": ("torch", "gymnasium", "typer", "rich"),
     # reports read the store with pandas and never import torch
     "reports": ("torch", "typer"),
+    "tune": ("torch", "gymnasium", "typer", "rich"),
     "runner": ("typer",),
 }
 
@@ -174,6 +187,7 @@ def _loads_torch(statement: str) -> bool:
         "from roboaux_lab.config import make_config; make_config(overrides={'aux.losses': ['tc', 'caus']})",
         "import roboaux_lab.studies",
         "import roboaux_lab.reports",
+        "import roboaux_lab.tune",
         "import roboaux_lab.cli",  # `roboaux report ...` and `roboaux db ...` must not pay for torch
     ],
 )
