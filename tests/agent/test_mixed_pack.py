@@ -79,6 +79,8 @@ FAMILIES: dict[str, list[RunConfig]] = {
         for s in (0, 1)
     ],
     "code-figure5": [tiny("code", seed=s, aux__losses=a) for a in FIG5 for s in (0, 1)],
+    # the action at the critic's input: the banks do not stack (autograd only)
+    "sb3": [tiny("sb3", seed=s, aux__losses=a) for a in ([], ["caus"], ["tc", "predict"]) for s in (0, 1)],
 }
 
 
@@ -86,6 +88,8 @@ FAMILIES: dict[str, list[RunConfig]] = {
 def test_each_members_update_is_its_solo_update(family: str, gradient_path: str) -> None:
     from dataclasses import replace
 
+    if family == "sb3" and gradient_path == "manual":
+        pytest.skip("the manual path refuses the sb3 profile (tests/agent/test_sb3_networks.py)")
     cfgs = [replace(c, ddpg=replace(c.ddpg, backprop=gradient_path)) for c in FAMILIES[family]]
     pack = pack_of(cfgs)
     solos = [pack_of([c]) for c in cfgs]
