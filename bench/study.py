@@ -41,6 +41,8 @@ from typing import Any  # noqa: E402
 
 from roboaux_lab.runner import memory  # noqa: E402
 from roboaux_lab.studies import JobSpec, StudyError, expand, load_study, with_overrides  # noqa: E402
+from roboaux_lab.studies.cost import PackTiming, evaluations, schedule  # noqa: E402
+from roboaux_lab.studies.packs import plan_packs  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import study_report  # noqa: E402
@@ -80,22 +82,9 @@ def seed_packs(jobs: Sequence[JobSpec], workers: int) -> list[list[JobSpec]]:
     return [v[i : i + size] for v in by_arm.values() for i in range(0, len(v), size)]
 
 
-def runner_packs(jobs: Sequence[JobSpec], workers: int) -> list[list[JobSpec]] | None:
-    """The packs the runner's claims form, in claim order; None where this checkout has no plan."""
-    try:
-        from roboaux_lab.studies.packs import plan_packs
-    except ImportError:
-        return None
-    sizes_of = getattr(memory, "pack_sizes", None)
-    if sizes_of is not None:
-        sizes = dict(sizes_of(jobs, workers))
-    else:  # the runner's per-key sizes are not in yet: each key's jobs, as many as fit
-        budget = memory.total_ram() / workers * memory.RAM_SHARE
-        sizes = {}
-        for j in jobs:
-            fits = int(budget // memory.member_bytes(j.config, *memory.env_dims(j.env)))
-            sizes[j.pack_key] = min(sizes.get(j.pack_key, 0) + 1, max(1, fits))
-    return plan_packs(jobs, sizes)
+def runner_packs(jobs: Sequence[JobSpec], workers: int) -> list[list[JobSpec]]:
+    """The packs the runner's claims form on a fresh store, in claim order (``study run``'s sizes)."""
+    return plan_packs(jobs, memory.pack_sizes(jobs, workers))
 
 
 def composition(pack: Sequence[JobSpec]) -> tuple[str, ...]:
@@ -170,11 +159,6 @@ def log(msg: str) -> None:
 # --- the projection ----------------------------------------------------------------------------
 
 
-def evals_in(epochs: int, every: int) -> int:
-    """Evaluations in a run: every ``every`` epochs, and always after the last (PackTrainer)."""
-    return 0 if not every else sum(1 for e in range(1, epochs + 1) if e % every == 0 or e == epochs)
-
-
 def pack_time(m: dict[str, Any], pack: Sequence[JobSpec], measured_cycles: int) -> dict[str, float]:
     """A pack's full-run seconds from its measurement, and the parts they are made of.
 
@@ -187,7 +171,7 @@ def pack_time(m: dict[str, Any], pack: Sequence[JobSpec], measured_cycles: int) 
     first = m["epoch_s"][0] + steady * (1 - 1 / scale) if scale != 1 else m["epoch_s"][0]
     full_steps = len(pack) * lp.eval_episodes * m["max_episode_steps"]
     eval_pass = m["eval_s"] * full_steps / max(m["eval_steps"], 1)
-    n_evals = evals_in(lp.epochs, lp.eval_every)
+    timing = PackTiming(m["startup_s"], first, steady, eval_pass, m["checkpoint_s"])
     parts = {
         "startup_s": m["startup_s"],
         "first_epoch_s": first,
@@ -195,37 +179,16 @@ def pack_time(m: dict[str, Any], pack: Sequence[JobSpec], measured_cycles: int) 
         "steady_s": steady,
         "eval_pass_s": eval_pass,
         "checkpoint_s": m["checkpoint_s"],
-        "evals": n_evals,
+        "evals": evaluations(lp.epochs, lp.eval_every),
         "epochs": lp.epochs,
+        "total_s": timing.run_seconds(lp.epochs, lp.eval_every),
     }
-    parts["total_s"] = (
-        m["startup_s"]
-        + first
-        + (lp.epochs - 1) * steady
-        + n_evals * eval_pass
-        + lp.epochs * m["checkpoint_s"]
-    )
     return parts
 
 
 def pack_bytes(pack: Sequence[JobSpec]) -> int:
     """runner/memory.py's estimate of a worker training this pack, at full replays."""
-    dims = memory.env_dims(pack[0].env)
-    if hasattr(memory, "pack_bytes"):
-        return int(memory.pack_bytes([j.config for j in pack], *dims))
-    return sum(memory.member_bytes(j.config, *dims) for j in pack)
-
-
-def schedule(durations: Sequence[float], workers: int) -> float:
-    """studies.cost.schedule where this checkout has it: the greedy makespan in claim order."""
-    try:
-        from roboaux_lab.studies.cost import schedule as cost_schedule
-    except ImportError:
-        free = [0.0] * workers
-        for d in durations:
-            free[free.index(min(free))] += d
-        return max(free)
-    return cost_schedule(durations, workers)
+    return int(memory.pack_bytes([j.config for j in pack], *memory.env_dims(pack[0].env)))
 
 
 def floor_s(
@@ -235,7 +198,7 @@ def floor_s(
     total = 0.0
     for j in jobs:
         lp = j.config.loop
-        steps = j.env_steps + evals_in(lp.epochs, lp.eval_every) * lp.eval_episodes * max_steps.get(
+        steps = j.env_steps + evaluations(lp.epochs, lp.eval_every) * lp.eval_episodes * max_steps.get(
             j.env, 1000
         )
         total += steps / rates[j.env]
@@ -318,15 +281,8 @@ def main(argv: list[str] | None = None) -> int:
     packings: dict[str, list[list[JobSpec]]] = {}
     notes: list[str] = []
     if a.packing in ("mixed", "both"):
-        packs = runner_packs(jobs, a.workers)
-        if packs is None:
-            notes.append(
-                "no roboaux_lab.studies.packs.plan_packs in this checkout: the runner forms "
-                "seed-only packs, projected as such"
-            )
-        else:
-            packings[RUNNER] = packs
-    if a.packing in ("seed", "both") or not packings:
+        packings[RUNNER] = runner_packs(jobs, a.workers)
+    if a.packing in ("seed", "both"):
         packings[SEED] = seed_packs(jobs, a.workers)
     signal.signal(signal.SIGTERM, _interrupt)
     tmp = Path(tempfile.mkdtemp(prefix="study-bench-", dir=a.tmp))
@@ -399,7 +355,8 @@ def summarise(
         t.payload["env"]: {**t.result, "label": t.label.split(" ", 2)[2]} for t in tasks if t.kind == "phases"
     }
     floor = floor_s(jobs, rates, max_steps, a.workers) if set(rates) >= {j.env for j in jobs} else None
-    main_name = RUNNER if projections.get(RUNNER, {}).get("seconds") is not None else SEED
+    measured = [n for n in (RUNNER, SEED) if projections.get(n, {}).get("seconds") is not None]
+    main_name = measured[0] if measured else next(iter(projections))
     if main_name != RUNNER and RUNNER in projections:
         notes.append(
             f"the runner's packs could not be measured ({'; '.join(projections[RUNNER]['errors'])}); "

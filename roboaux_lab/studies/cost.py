@@ -78,6 +78,47 @@ def schedule(durations: Sequence[float], workers: int) -> float:
     return max(free)
 
 
+def evaluations(epochs: int, every: int) -> int:
+    """Evaluation passes in a run of ``epochs`` epochs: after every ``every``-th epoch and after the
+    last (the trainer's rule); none where ``every`` is 0."""
+    if every <= 0 or epochs <= 0:
+        return 0
+    return epochs // every + (epochs % every != 0)
+
+
+@dataclass(frozen=True, slots=True)
+class PackTiming:
+    """One pack's measured costs in seconds (bench/study.py measures them per distinct pack)."""
+
+    startup: float
+    """Process start, imports, envs and the trainer built."""
+    first_epoch: float
+    """Epoch 1: its warm-up cycles (no updates) and the first allocations."""
+    steady_epoch: float
+    """Every later epoch."""
+    eval_pass: float
+    """One evaluation of every member."""
+    checkpoint: float
+    """One end-of-epoch checkpoint write of every member."""
+
+    def run_seconds(self, epochs: int, eval_every: int) -> float:
+        """A whole run: start-up, epoch 1, ``epochs - 1`` steady epochs, its evaluations and a
+        checkpoint after every epoch.
+
+        Raises:
+            ValueError: ``epochs`` < 1.
+        """
+        if epochs < 1:
+            raise ValueError(f"a run has at least 1 epoch, got {epochs}")
+        return (
+            self.startup
+            + self.first_epoch
+            + (epochs - 1) * self.steady_epoch
+            + evaluations(epochs, eval_every) * self.eval_pass
+            + epochs * self.checkpoint
+        )
+
+
 @dataclass(frozen=True, slots=True)
 class Cost:
     jobs: int
