@@ -30,6 +30,9 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -59,20 +62,21 @@ AUX_SETS = {"none": [], "caus": ["caus"]}
 class Clock:
     """Exclusive time per phase: a nested phase's time is taken out of the phase around it."""
 
-    def __init__(self) -> None:
+    def __init__(self, timer: Callable[[], float] = time.perf_counter) -> None:
+        self.timer = timer
         self.seconds = dict.fromkeys(PHASES, 0.0)
         self._inner: list[float] = []  # per open phase: the time its nested phases took
 
     def wrap(self, phase: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-        seconds, inner = self.seconds, self._inner
+        seconds, inner, timer = self.seconds, self._inner, self.timer
 
         def timed(*args: Any, **kwargs: Any) -> Any:
             inner.append(0.0)
-            t0 = time.perf_counter()
+            t0 = timer()
             try:
                 return fn(*args, **kwargs)
             finally:
-                dt = time.perf_counter() - t0
+                dt = timer() - t0
                 nested = inner.pop()
                 seconds[phase] += dt - nested
                 if inner:
@@ -146,9 +150,12 @@ def _instrument(t: PackTrainer, clock: Clock) -> None:
     _patch(t, "_evaluate", clock, "eval (ours)")
 
 
-def profile_epoch(cfgs: list[RunConfig], epochs: int) -> dict[str, float]:
+def profile_epoch(
+    cfgs: list[RunConfig], epochs: int, timer: Callable[[], float] = time.perf_counter
+) -> dict[str, float]:
     """Phase -> seconds per steady epoch of the pack ``cfgs`` (every phase of PHASES; they add up
-    to the epoch, evaluation amortised over ``loop.eval_every``). Runs 1 + ``epochs`` epochs."""
+    to the epoch, evaluation amortised over ``loop.eval_every``). Runs 1 + ``epochs`` epochs.
+    ``timer``: wall time by default; ``time.thread_time`` (CPU time) compares code on a busy machine."""
     if epochs < 1:
         raise ValueError(f"epochs must be >= 1, got {epochs}")
     torch.set_grad_enabled(True)
@@ -156,17 +163,17 @@ def profile_epoch(cfgs: list[RunConfig], epochs: int) -> dict[str, float]:
         workdirs = [Path(tmp) / f"m{s}" for s in range(len(cfgs))]
         for w in workdirs:
             w.mkdir()
-        clock = Clock()
+        clock = Clock(timer)
         try:
             t = PackTrainer(cfgs, MemorySink(), workdirs)
             _instrument(t, clock)
             with _module_patches(clock):
                 t._epoch()  # warm-up cycles, calibration, first allocations: untimed
                 clock.reset()
-                t0 = time.perf_counter()
+                t0 = timer()
                 for _ in range(epochs):
                     t._epoch()
-                total = time.perf_counter() - t0
+                total = timer() - t0
                 out = {k: v / epochs for k, v in clock.seconds.items()}
                 out["other"] = total / epochs - sum(out.values())
                 every = cfgs[0].loop.eval_every
@@ -187,6 +194,37 @@ def table(title: str, phases: dict[str, float]) -> str:
     return "\n".join(lines)
 
 
+def side_by_side(title: str, before: list[dict[str, float]], after: list[dict[str, float]]) -> str:
+    """Medians over the interleaved runs of each tree, and before / after per phase."""
+    b = {k: statistics.median(r[k] for r in before) for k in before[0]}
+    a = {k: statistics.median(r[k] for r in after) for k in after[0]}
+    tb, ta = sum(b.values()), sum(a.values())
+    head = f"{title}: {tb:.2f} -> {ta:.2f} s per epoch (x{tb / ta:.2f}), medians of {len(before)} runs each"
+    lines = [head, f"  {'phase':<20} {'before':>8} {'after':>8} {'ratio':>6}"]
+    for k in b:
+        ratio = f"{b[k] / a[k]:.2f}" if a.get(k, 0) > 1e-4 else "-"
+        lines.append(f"  {k:<20} {b[k]:>8.3f} {a.get(k, 0.0):>8.3f} {ratio:>6}")
+    return "\n".join(lines)
+
+
+def _configs(args: argparse.Namespace, env: str, aux: str) -> list[RunConfig]:
+    overrides = {"env.id": env, "aux.losses": AUX_SETS[aux], **dict(kv.split("=", 1) for kv in args.set)}
+    return [make_config(profile=args.profile, overrides={**overrides, "seed": s}) for s in range(args.pack)]
+
+
+def _in_tree(tree: Path, args: argparse.Namespace, env: str, aux: str) -> dict[str, float]:
+    """One profile in a fresh process importing roboaux_lab from ``tree`` (this script's wrappers)."""
+    cmd = [sys.executable, __file__, "--envs", env, "--aux", aux, "--pack", str(args.pack), "--epochs",
+           str(args.epochs), "--profile", args.profile, "--clock", args.clock, "--json",
+           *(["--set", *args.set] if args.set else [])]  # fmt: skip
+    env_vars = {**os.environ, "PYTHONPATH": str(tree)}
+    out = subprocess.run(cmd, env=env_vars, capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise SystemExit(f"profile in {tree} failed:\n{out.stderr[-2000:]}")
+    result: dict[str, float] = json.loads(out.stdout.strip().splitlines()[-1])
+    return result
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--envs", nargs="+", default=list(ENVS))
@@ -194,18 +232,31 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--pack", type=int, default=3)
     ap.add_argument("--epochs", type=int, default=1)
     ap.add_argument("--profile", default="thesis")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides (strings)")
+    ap.add_argument("--clock", choices=["wall", "cpu"], default="wall", help="cpu: this thread's CPU time")
+    ap.add_argument("--against", type=Path, metavar="TREE",
+                    help="a source tree (git archive of a commit), profiled in turn")  # fmt: skip
+    ap.add_argument("--rounds", type=int, default=2, help="with --against: runs per tree, interleaved")
+    ap.add_argument("--json", action="store_true", help="print one JSON line of the phases")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
+    timer = time.thread_time if args.clock == "cpu" else time.perf_counter
+    here = Path(__file__).resolve().parents[1]
     for env in args.envs:
         for aux in args.aux:
-            cfgs = [
-                make_config(
-                    profile=args.profile, overrides={"env.id": env, "aux.losses": AUX_SETS[aux], "seed": s}
-                )
-                for s in range(args.pack)
-            ]
-            print(f"{env} {aux}, pack of {args.pack}", file=sys.stderr, flush=True)
-            print(table(f"{env}, {aux}, pack of {args.pack}", profile_epoch(cfgs, args.epochs)), flush=True)
+            title = f"{env}, {aux}, pack of {args.pack} ({args.clock} time)"
+            print(title, file=sys.stderr, flush=True)
+            if args.against is None:
+                phases = profile_epoch(_configs(args, env, aux), args.epochs, timer)
+                print(json.dumps(phases) if args.json else table(title, phases), flush=True)
+                continue
+            before: list[dict[str, float]] = []
+            after: list[dict[str, float]] = []
+            for r in range(args.rounds):  # interleaved, the order flipped every other round
+                pair = [(args.against, before), (here, after)]
+                for tree, runs in pair if r % 2 == 0 else pair[::-1]:
+                    runs.append(_in_tree(tree, args, env, aux))
+            print(side_by_side(f"{title}, {args.against} -> this tree", before, after), flush=True)
 
 
 if __name__ == "__main__":

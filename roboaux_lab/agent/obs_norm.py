@@ -53,3 +53,8 @@ class PackObsNorm:
 
 def normalise(x: Tensor, mean: Tensor, inv_std: Tensor, clip: float) -> Tensor:
     return ((x - mean) * inv_std).clamp_(-clip, clip)
+
+
+def normalise_(x: Tensor, mean: Tensor, inv_std: Tensor, clip: float) -> Tensor:
+    """:func:`normalise` in place (the same operations, so the same bits; no temporaries)."""
+    return x.sub_(mean).mul_(inv_std).clamp_(-clip, clip)

@@ -15,6 +15,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import torch
+from torch import Tensor
 
 
 class Sample(NamedTuple):
@@ -130,17 +132,21 @@ class PackReplay:
             rng.random(out=u[s])
         n = np.minimum(count, self.capacity)
         legacy = legacy_range & (n - pair_max - 2 >= 1)
-        lo = np.where(legacy, 1, 0)[:, None]
-        span = np.where(legacy, n - pair_max - 2, np.maximum(n - 1, 1))[:, None]
-        offsets = pair_max - pair_min + 1
+        # q[:, 0] -> j, q[:, 1] -> k: both draws in one array, so each step is one numpy call
+        scale = np.empty((m, 2, 1), np.int64)
+        scale[:, 0, 0] = np.where(legacy, n - pair_max - 2, np.maximum(n - 1, 1))  # j's span
+        scale[:, 1, 0] = pair_max - pair_min + 1  # the offsets
         # floor(u * span) is uniform on {0..span-1}; the minimum guards u * span rounding up to span
-        j = lo + np.minimum((u[:, 0] * span).astype(np.int64), span - 1)
-        k = j + pair_min + np.minimum((u[:, 1] * offsets).astype(np.int64), offsets - 1)
+        q = (u * scale).astype(np.int64)
+        np.minimum(q, scale - 1, out=q)
+        q[:, 0] += np.where(legacy, 1, 0)[:, None]
+        q[:, 1] += q[:, 0] + pair_min
         last = (n - 2)[:, None]
-        valid = k <= last
-        k = np.minimum(k, np.maximum(last, 0))
-        start = (count - n)[:, None]
-        pj, pk = (start + j) % self.capacity, (start + k) % self.capacity
+        valid = q[:, 1] <= last
+        np.minimum(q[:, 1], np.maximum(last, 0), out=q[:, 1])
+        q += (count - n)[:, None, None]
+        q %= self.capacity
+        pj, pk = q[:, 0], q[:, 1]
         if not cross_episodes:
             rows = np.arange(m)[:, None]
             valid &= episode[rows, pj] == episode[rows, pk]
@@ -165,6 +171,32 @@ class PackReplay:
                 for s, rng in enumerate(rngs)
             ]
         )
+
+    def gather_obs(self, ends: list[np.ndarray], members: slice | None, out: Tensor) -> Tensor:
+        """[s_t, s_{t+1}] of each index array in ``ends`` (physical, (S, B) each), side by side on
+        the batch axis of ``out`` (S, 2 * len(ends) * B, D): one torch gather over the flat rows
+        (no per-part copies, no concatenation), then the terminal observations where an episode
+        ended at t. The values are those of obs[rows, t] and :meth:`next_obs`."""
+        first = self._rows(members, ends[0].shape[0]).start if members is not None else 0
+        m, b = ends[0].shape
+        c, d = self.capacity, self.obs.shape[-1]
+        idx = np.empty((m, len(ends), 2, b), np.int64)
+        for p, t in enumerate(ends):
+            idx[:, p, 0] = t
+            idx[:, p, 1] = t
+        idx[:, :, 1] += 1
+        idx[:, :, 1] %= c
+        base = np.arange(first, first + m, dtype=np.int64) * c
+        idx += base[:, None, None, None]
+        flat = torch.from_numpy(self.obs).view(-1, d)
+        torch.index_select(flat, 0, torch.from_numpy(idx.reshape(-1)), out=out.view(-1, d))
+        f = self.fidx.reshape(-1)[idx[:, :, 0].reshape(m, -1)]  # (S, parts * B): t's final row
+        ended = np.nonzero(f >= 0)
+        if len(ended[0]):
+            s, pos = ended
+            dest = (2 * (pos // b) + 1) * b + pos % b  # the s_{t+1} slot of that part
+            out.numpy()[s, dest] = self.final_obs[first + s, f[s, pos]]  # numpy: no index_put
+        return out
 
     def next_obs(self, idx: np.ndarray, members: slice | None = None) -> np.ndarray:
         """s_{t+1} for physical indices (S, B) of members [a, b) (default: rows 0..S-1) -> (S, B, D)."""

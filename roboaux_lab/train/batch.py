@@ -13,7 +13,7 @@ import torch
 from torch import Tensor
 
 from roboaux_lab.agent.ddpg import TrainBatch
-from roboaux_lab.agent.obs_norm import normalise
+from roboaux_lab.agent.obs_norm import normalise_
 from roboaux_lab.agent.replay import PackReplay, done_flags
 from roboaux_lab.config import RunConfig
 
@@ -48,10 +48,9 @@ class CycleBatches:
             members=members,
         )
         j, k = sample.j, sample.k
-        parts = [rp.obs[rows, j], rp.next_obs(j, members)]
-        if self.pairs:
-            parts += [rp.obs[rows, k], rp.next_obs(k, members)]
-        x = self._seen(torch.from_numpy(np.concatenate(parts, 1)), sl)
+        ends = [j, k] if self.pairs else [j]
+        x = torch.empty(len(j), 2 * len(ends) * batch_size, rp.obs.shape[-1])
+        x = self._seen(rp.gather_obs(ends, members, x), sl)
         xs = x.split(batch_size, 1)
         done = done_flags(rp.term[rows, j], rp.trunc[rows, j], cfg.fidelity.timeout_is_terminal)
         return TrainBatch(
@@ -78,4 +77,4 @@ class CycleBatches:
         """Raw observations as the networks see them (normalised and clipped, or raw)."""
         if self.norm is None:
             return obs
-        return normalise(obs, self.norm[0][members], self.norm[1][members], self.cfg.ddpg.obs_clip)
+        return normalise_(obs, self.norm[0][members], self.norm[1][members], self.cfg.ddpg.obs_clip)

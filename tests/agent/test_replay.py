@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from roboaux_lab.agent.replay import PackReplay, done_flags
 
@@ -103,3 +104,23 @@ def test_done_stops_bootstrapping_at_terminations_and_optionally_at_time_limits(
     term = np.array([False, True, False])
     trunc = np.array([False, False, True])
     assert done_flags(term, trunc, timeout_is_terminal).astype(int).tolist() == expected
+
+
+@pytest.mark.parametrize("members", [None, slice(1, 3)])
+def test_gather_obs_is_each_part_s_t_then_s_t1_side_by_side(members: slice | None) -> None:
+    rp = PackReplay(3, 100, 2, 1)
+    for s in range(3):
+        for t in range(130):  # wrapped ring; episodes of 7 + s steps, terminal obs = -obs
+            end = (t + 1) % (7 + s) == 0
+            o = np.array([t, 1000 * s], np.float32)
+            rp.add(s, o, np.zeros(1, np.float32), 0.0, -o, end, False, t // (7 + s))
+    m = 3 if members is None else 2
+    rows = np.arange(3)[:, None] if members is None else np.arange(1, 3)[:, None]
+    g = np.random.default_rng(0)
+    j, k = g.integers(0, 100, (m, 32)), g.integers(0, 100, (m, 32))
+    assert (rp.fidx[rows, j] >= 0).any()  # terminal observations are among those gathered
+    got = rp.gather_obs([j, k], members, torch.empty(m, 4 * 32, 2)).numpy()
+    want = np.concatenate(
+        [rp.obs[rows, j], rp.next_obs(j, members), rp.obs[rows, k], rp.next_obs(k, members)], 1
+    )
+    np.testing.assert_array_equal(got, want)
