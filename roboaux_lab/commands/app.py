@@ -1,4 +1,5 @@
-"""The root ``roboaux`` app: ``--version``, ``train`` and the ``study``, ``db`` and ``report`` groups."""
+"""The root ``roboaux`` app: ``--version``, ``train``, and the ``study``, ``tune``, ``db`` and ``report``
+groups."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from roboaux_lab.commands.db import db_app
 from roboaux_lab.commands.report import report_app
 from roboaux_lab.commands.study import study_app
 from roboaux_lab.commands.train import train
+from roboaux_lab.commands.tune import tune_app  # also adds `report tune`
 
 app = typer.Typer(
     name="roboaux",
@@ -44,6 +46,7 @@ def _root(
 # Registration order is the order `roboaux --help` lists them in.
 app.command()(train)
 app.add_typer(study_app, name="study")
+app.add_typer(tune_app, name="tune")
 app.add_typer(db_app, name="db")
 app.add_typer(report_app, name="report")
 

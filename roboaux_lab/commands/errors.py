@@ -25,6 +25,7 @@ _ERRORS: tuple[tuple[str, str], ...] = (
     ("roboaux_lab.train.errors", "PackError"),
     ("roboaux_lab.studies.errors", "StudyError"),
     ("roboaux_lab.runner.errors", "RunnerError"),
+    ("roboaux_lab.tune.errors", "TuneError"),
     ("roboaux_lab.db.errors", "StoreError"),  # a missing database or study, a schema to migrate
     ("roboaux_lab.reports.errors", "ReportError"),
 )

@@ -10,11 +10,13 @@ workers).
 
 from __future__ import annotations
 
+import os
+import socket
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from roboaux_lab.db import STATES, RunStore, StoreError
+from roboaux_lab.db import STATES, AttemptStateError, RunStore, StoreError
 from roboaux_lab.studies.spec import StudySpec
 from roboaux_lab.tune.objective import Curve
 
@@ -93,3 +95,32 @@ def read_curves(url: str, study: str, key: str, jobs: Sequence[str]) -> dict[str
 
 def curves_of(out: Mapping[str, Curve], jobs: Sequence[str]) -> dict[str, Curve]:
     return {j: out[j] for j in jobs if j in out}
+
+
+PRUNED = "stopped: its trial was pruned (roboaux tune)"
+
+
+def cancel_jobs(store: RunStore, study: str, jobs: Sequence[str], reason: str = PRUNED) -> None:
+    """End each job ``cancelled`` through the store, whoever runs it: a running attempt is finished
+    (its worker learns it at its next write or heartbeat and stops before its next checkpoint, so
+    its stored curve ends at an epoch boundary); a job waiting to run is claimed here and finished
+    at once, so no worker starts it. Until the store has a ``pruned`` state, ``cancelled`` (kept,
+    never rerun) stands for it."""
+    for job in dict.fromkeys(jobs):
+        for _ in range(5):  # a worker may claim or end it between the read and the write
+            attempts = store.attempts(job)
+            latest = attempts[-1] if attempts else None
+            if latest is not None and latest.state in FINAL:
+                break
+            if latest is None or latest.state != "running":
+                got = store.claim_next(study, "tuner", os.getpid(), socket.gethostname(), 1, [job], 1_000_000)
+                if not got:
+                    continue
+                attempt = got[0].attempt_id
+            else:
+                attempt = latest.id
+            try:
+                store.finish_attempt(attempt, "cancelled", error=reason)
+                break
+            except AttemptStateError:
+                continue

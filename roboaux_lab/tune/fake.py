@@ -12,6 +12,7 @@ killed worker's attempt is (lost, so it resumes after its stored epochs) and cla
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import socket
@@ -112,3 +113,13 @@ class FakeExecutor:
     def _finish(self, job: str, state: str, error: str | None = None) -> None:
         self.store.finish_attempt(self.claimed.pop(job).attempt_id, state, error=error)
         self.done.add(job)
+
+
+def demo_curve(cfg: RunConfig, epoch: int) -> float:
+    """A synthetic return for demos of ``roboaux tune run --executor fake``: NaN at epoch 0 (no
+    episode has ended yet), then rising at a rate fixed by the config's hash (a made-up landscape,
+    no training), plus the seed."""
+    if epoch == 0:
+        return math.nan
+    u = int(hashlib.sha256(cfg.without_seed().canonical_json().encode()).hexdigest()[:8], 16) / 2**32
+    return (5.0 + 10.0 * u) * epoch + cfg.seed

@@ -137,9 +137,9 @@ class Tuner:
             self._start(optuna.trial.Trial(study, frozen._trial_id), resumed=True, reported=reported)
         polls = 0
         while True:
-            done = self._update(study)
-            self._launch(study)
-            if not self.flights and self._started(study) >= self.n and done:
+            base_done, stopped = self._update(study)
+            self._launch(study, base_done)
+            if not self.flights and self._started(study) >= self.n and base_done and stopped:
                 return study
             if max_polls is not None and polls >= max_polls:
                 return study
@@ -159,8 +159,9 @@ class Tuner:
         waiting = optuna.trial.TrialState.WAITING
         return sum(t.state != waiting for t in study.get_trials(deepcopy=False))
 
-    def _launch(self, study: optuna.Study) -> None:
-        while len(self.flights) < self.parallel and self._started(study) < self.n:
+    def _launch(self, study: optuna.Study, base_done: bool) -> None:
+        # the baseline holds one slot until it ends: it runs first, and trials can be valued after it
+        while len(self.flights) + (not base_done) < self.parallel and self._started(study) < self.n:
             self._start(study.ask(), resumed=False)
 
     def _submit(self, spec: StudySpec) -> list[Cell]:
@@ -188,9 +189,9 @@ class Tuner:
 
     # --- watching the trials in flight ----------------------------------------------------------
 
-    def _update(self, study: optuna.Study) -> bool:
-        """Report, prune and tell what the store now says; True once the baseline and the jobs told
-        to stop have ended."""
+    def _update(self, study: optuna.Study) -> tuple[bool, bool]:
+        """Report, prune and tell what the store now says; (whether the baseline has ended,
+        whether every job told to stop has)."""
         jobs = [c.job for f in self.flights.values() for c in f.cells] + [c.job for c in self.baseline]
         progress = self.executor.progress([*jobs, *self.stopping])
         self.stopping = {j for j in self.stopping if not progress[j].final}
@@ -198,7 +199,7 @@ class Tuner:
         base_done, base = self._baseline(progress, curves)
         for number, flight in list(self.flights.items()):
             self._judge(number, flight, progress, curves, base_done, base)
-        return base_done and not self.stopping
+        return base_done, not self.stopping
 
     def _baseline(
         self, progress: Mapping[str, JobProgress], curves: Mapping[str, Mapping[int, float]]

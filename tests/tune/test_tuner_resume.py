@@ -19,7 +19,7 @@ State = optuna.trial.TrialState
 def test_a_killed_tuner_resumes_with_exactly_n_trials_and_no_orphan(tmp_path: Path, url: str) -> None:
     spec = sweep(tmp_path, trials=6, enqueue=[{"label": "defaults"}])
     # the kill: the loop stops mid-sweep, nothing told or cleaned up, the fake's attempts left running
-    first = Tuner(spec, url, FakeExecutor(url, curve), parallel=2).run(max_polls=3)
+    first = Tuner(spec, url, FakeExecutor(url, curve), parallel=3).run(max_polls=3)  # 2 + the baseline
     in_flight = {t.number: t for t in first.get_trials() if t.state == State.RUNNING}
     assert len(in_flight) == 2 and all(t.user_attrs["jobs"] for t in in_flight.values())
     # and a trial asked just before the kill, its values drawn but its jobs never submitted

@@ -1,0 +1,98 @@
+"""What ``roboaux tune`` prints: live trial lines while it runs, and the status table."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from rich.console import Console, Group, RenderableType
+from rich.markup import escape
+from rich.table import Table
+from rich.text import Text
+
+from roboaux_lab.tune.results import SweepResults, TrialRow
+
+STYLES = {"COMPLETE": "green", "PRUNED": "yellow", "FAIL": "red", "RUNNING": "cyan", "WAITING": "dim"}
+
+
+def params_text(params: Mapping[str, Any], *, short: bool = False) -> str:
+    """``key=value, ...``; short: each key's last part (``aux.weights.caus`` -> ``caus``)."""
+    items = [(k.rsplit(".", 1)[-1] if short else k, v) for k, v in params.items()]
+    return ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in items)
+
+
+class TrialLines:
+    """The tuner's events as one line each (:class:`roboaux_lab.tune.TuneEvents`)."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+
+    def trial_started(self, number: int, label: str, params: Mapping[str, Any], resumed: bool) -> None:
+        how = "resumed" if resumed else "started"
+        name = f" ({label})" if label else ""
+        self.console.print(
+            f"trial {number}{escape(name)} {how}: {escape(params_text(params))}", highlight=False
+        )
+
+    def trial_ended(self, number: int, state: str, value: float | None, reason: str | None) -> None:
+        what = f"{value:.4g}" if value is not None else escape(reason or "")
+        self.console.print(f"trial {number} [{STYLES.get(state, '')}]{state}[/]: {what}", highlight=False)
+
+
+def _value(t: TrialRow) -> str:
+    if t.value is not None:
+        return f"{t.value:.4g}"
+    if t.intermediate:
+        last = max(t.intermediate)
+        return f"({t.intermediate[last]:.4g} at {last})"
+    return ""
+
+
+def status(results: SweepResults, where: str, dashboard: str) -> RenderableType:
+    sweep = results.sweep
+    counts = results.counts()
+    head = Text.assemble(
+        (sweep.store_name, "bold"),
+        f" beside {where}: {len(results.trials)} of {sweep.trials} trials (",
+        ", ".join(f"{n} {s.lower()}" for s, n in counts.items()) or "none yet",
+        f"); objective {sweep.objective.aggregate} of {sweep.objective.key}"
+        + (" relative to no aux" if sweep.objective.normalise else "")
+        + f", {sweep.direction}",
+    )
+    table = Table("trial", "label", "state", "value", "params", "epochs", "jobs", "reason", box=None,
+                  header_style="bold", padding=(0, 1))  # fmt: skip
+    for t in results.trials:
+        trained = sum(results.job_epochs.get(j, 0) for j in t.jobs)
+        planned = len(t.jobs) * _epochs(results)
+        table.add_row(
+            str(t.number),
+            t.label,
+            Text(t.state.lower(), style=STYLES.get(t.state, "")),
+            _value(t),
+            params_text(t.params, short=True),
+            f"{trained}/{planned}" if t.jobs else "",
+            " ".join(j[:8] for j in t.jobs),
+            t.reason or "",
+        )
+    lines: list[RenderableType] = [head, table]
+    scores = ", ".join(f"{e} {v:.4g}" for e, v in results.baseline_scores.items() if not math.isnan(v))
+    base = " ".join(c.job[:8] for c in results.baseline)
+    lines.append(Text(f"no aux (reference, not a trial): {scores or 'not finished'}; jobs {base}"))
+    saved, trained = results.epochs_saved()
+    if saved:
+        share = saved / (saved + trained)
+        lines.append(
+            Text(f"pruning saved {saved} job-epochs ({share:.0%} of what the sweep would have trained)")
+        )
+    best = results.best
+    if best is not None:
+        lines.append(Text(f"best: trial {best.number}, {best.value:.4g}: {params_text(best.params)}"))
+    lines.append(Text(f"dashboard: optuna-dashboard {dashboard}", style="dim"))
+    return Group(*lines)
+
+
+def _epochs(results: SweepResults) -> int:
+    from roboaux_lab.tune.results import sweep_epochs
+
+    return sweep_epochs(results.sweep)
