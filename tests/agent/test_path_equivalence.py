@@ -194,7 +194,7 @@ def _refused(case: Case, path: GradPath) -> bool:
             job = pc.agent(case)  # the config the study resolves, on the path it names
         except GradientPathError as e:
             pytest.fail(f"{case.id}: the job would be refused at its start: {e}")
-    assert job.main_path is job.autograd and job.aux_path in (None, job.autograd)
+    assert job.main_path.name == "autograd" and all(g.path.name == "autograd" for g in job.groups)
     return True
 
 
