@@ -4,4 +4,4 @@ from __future__ import annotations
 
 
 class PackError(ValueError):
-    """Members that cannot share a pack (they must differ only in seed)."""
+    """Members that cannot share a pack (they differ in a field the shared main step reads: pack_key)."""
