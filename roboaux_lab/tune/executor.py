@@ -30,7 +30,7 @@ class JobProgress:
     state: str
     """Its latest attempt's state in the store; ``pending`` before the first."""
     epochs: int
-    """Epochs stored (the latest attempt's last epoch + 1)."""
+    """Epochs stored (epochs count from 1: the latest attempt's last epoch)."""
     error: str | None
     final: bool
     """No attempt will follow: succeeded, diverged, cancelled, or failed with no retry left."""
@@ -72,7 +72,7 @@ def store_progress(store: RunStore, jobs: Sequence[str], max_retries: int) -> di
         epoch = store.last_epoch(last.id)
         failures = sum(a.state == "failed" for a in attempts)
         final = last.state in FINAL or (last.state == "failed" and failures > max_retries)
-        out[job] = JobProgress(job, last.state, 0 if epoch is None else epoch + 1, last.error, final)
+        out[job] = JobProgress(job, last.state, epoch or 0, last.error, final)
     return out
 
 

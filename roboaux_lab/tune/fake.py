@@ -87,7 +87,7 @@ class FakeExecutor:
             self.stopped.append(job)
             return
         last = self.store.last_epoch(claim.attempt_id)
-        epoch = 0 if last is None else last + 1
+        epoch = 1 if last is None else last + 1  # epochs count from 1, as the trainer's
         value = float(self.curve(self.configs[job], epoch))
         if self.diverges(self.configs[job], epoch):
             value = math.nan
@@ -95,7 +95,7 @@ class FakeExecutor:
         self.epochs_trained += 1
         if self.diverges(self.configs[job], epoch):
             self._finish(job, "diverged", f"non-finite actor or critic loss in epoch {epoch}")
-        elif epoch + 1 >= self.configs[job].loop.epochs:
+        elif epoch >= self.configs[job].loop.epochs:
             self._finish(job, "succeeded")
 
     def _claim(self, job: str) -> ClaimedJob | None:
@@ -116,10 +116,10 @@ class FakeExecutor:
 
 
 def demo_curve(cfg: RunConfig, epoch: int) -> float:
-    """A synthetic return for demos of ``roboaux tune run --executor fake``: NaN at epoch 0 (no
+    """A synthetic return for demos of ``roboaux tune run --executor fake``: NaN in epoch 1 (no
     episode has ended yet), then rising at a rate fixed by the config's hash (a made-up landscape,
     no training), plus the seed."""
-    if epoch == 0:
+    if epoch <= 1:
         return math.nan
     u = int(hashlib.sha256(cfg.without_seed().canonical_json().encode()).hexdigest()[:8], 16) / 2**32
     return (5.0 + 10.0 * u) * epoch + cfg.seed

@@ -150,7 +150,7 @@ def _store(sweep: SweepSpec, url: str) -> tuple[dict[str, int], dict[str, str], 
         return {}, {}, {}
     df = df.drop_duplicates("job")
     epochs = {
-        j: (0 if math.isnan(e) else int(e) + 1)
+        j: (0 if math.isnan(e) else int(e))  # epochs count from 1
         for j, e in zip(df["job"], df["last_epoch"].astype(float), strict=True)
     }
     states = dict(zip(df["job"], df["state"], strict=True))

@@ -101,7 +101,7 @@ def test_best_and_report_before_any_trial_has_a_value(folder: Path) -> None:
     from roboaux_lab.tune.fake import demo_curve
 
     url = init_db(f"sqlite:///{folder / 'db' / 'store.sqlite'}")
-    fake = FakeExecutor(url, demo_curve, diverges=lambda cfg, epoch: bool(cfg.aux.losses) and epoch == 1)
+    fake = FakeExecutor(url, demo_curve, diverges=lambda cfg, epoch: bool(cfg.aux.losses) and epoch == 2)
     Tuner(load_sweep(folder / "sw.toml"), url, fake, trials=2).run()
     code, out = _run("tune", "best", *_args(folder, "--write", str(folder / "b.toml")))
     assert code == 2 and "error: sweep 'sw' has no completed trial yet: nothing to write" in out
@@ -109,4 +109,4 @@ def test_best_and_report_before_any_trial_has_a_value(folder: Path) -> None:
     code, out = _run("report", "tune", *_args(folder, "--out", str(folder / "r")))
     assert code == 1 and "nothing to draw: sweep 'sw' has no trial with a value yet" in out
     code, out = _run("tune", "status", *_args(folder))
-    assert code == 0 and out.count("diverged: non-finite actor or critic loss in epoch 1") == 2
+    assert code == 0 and out.count("diverged: non-finite actor or critic loss in epoch 2") == 2

@@ -28,15 +28,15 @@ def test_bad_trials_are_pruned_and_their_jobs_stop_at_an_epoch_boundary(tmp_path
     assert [t.state for t in trials] == [State.COMPLETE, State.COMPLETE, State.PRUNED, State.PRUNED]
     store = RunStore(url)
     for t in trials[2:]:
-        # epoch 0 has no return yet (NaN, not reported); epoch 1 is past the warm-up: pruned there
-        assert sorted(t.intermediate_values) == [1] and t.user_attrs["pruned_reason"] == "pruned at epoch 1"
+        # epoch 1 has no return yet (NaN, not reported); epoch 2 is past the warm-up: pruned there
+        assert sorted(t.intermediate_values) == [2] and t.user_attrs["pruned_reason"] == "pruned at epoch 2"
         for c in trial_cells(t.user_attrs):
             (attempt,) = store.attempts(c.job)
             assert (attempt.state, attempt.error) == ("cancelled", STOPPED)
-            assert store.last_epoch(attempt.id) == 1 < EPOCHS - 1  # stopped at the next boundary
+            assert store.last_epoch(attempt.id) == 2 < EPOCHS  # stopped at the next boundary
     assert set(fake.stopped) == {c.job for t in trials[2:] for c in trial_cells(t.user_attrs)}
     for t in trials[:2]:
-        assert sorted(t.intermediate_values) == list(range(1, EPOCHS))
+        assert sorted(t.intermediate_values) == list(range(2, EPOCHS + 1))
         assert all(store.attempts(c.job)[-1].state == "succeeded" for c in trial_cells(t.user_attrs))
     # pruning saved the epochs the pruned jobs did not train
     assert fake.epochs_trained == (2 + 2 * 2) * EPOCHS + 2 * 2 * 2

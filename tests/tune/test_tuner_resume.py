@@ -46,7 +46,7 @@ def test_a_killed_tuner_resumes_with_exactly_n_trials_and_no_orphan(tmp_path: Pa
     # every job's curve has each epoch once, as an uninterrupted run would store it
     df = curves(study="s", keys=["rollout/return_history"], db=url)
     per_job = df.groupby("job")["epoch"].apply(list)
-    assert all(epochs == list(range(EPOCHS)) for epochs in per_job)
+    assert all(epochs == list(range(1, EPOCHS + 1)) for epochs in per_job)
 
 
 def test_more_enqueued_trials_than_n_leave_the_rest_waiting(tmp_path: Path, url: str) -> None:

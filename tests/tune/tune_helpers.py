@@ -43,12 +43,12 @@ def rate(cfg: RunConfig) -> float:
 
 
 def curve(cfg: RunConfig, epoch: int) -> float:
-    """Return at ``epoch``: NaN at epoch 0 (no episode ended yet, as the real key), then rising."""
-    if epoch == 0:
+    """Return at ``epoch`` (from 1): NaN in the first (no episode has ended yet), then rising."""
+    if epoch <= 1:
         return math.nan
     env = 1.0 if cfg.env.id == "Pendulum-v1" else 3.0
     return env * rate(cfg) * epoch + cfg.seed
 
 
 def final(cfg: RunConfig) -> float:
-    return curve(cfg, cfg.loop.epochs - 1)
+    return curve(cfg, cfg.loop.epochs)
