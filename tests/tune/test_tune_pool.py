@@ -92,7 +92,6 @@ def test_a_small_sweep_on_the_local_pool(tmp_path: Path) -> None:
     table = runs(study="p", db=str(db))
     for t in trials:
         states = set(table[table["job"].isin([c.job for c in trial_cells(t.user_attrs)])]["state"])
-        assert states == (
-            {"succeeded"} if t.state.name == "COMPLETE" else {"cancelled"} | (states & {"succeeded"})
-        )
+        # a pruned trial's jobs were stopped, unless they had already finished when it was pruned
+        assert states == {"succeeded"} if t.state.name == "COMPLETE" else states <= {"cancelled", "succeeded"}
     assert set(table[table["arm"] == "no aux"]["state"]) == {"succeeded"}
