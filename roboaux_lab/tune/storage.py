@@ -28,8 +28,15 @@ JOURNAL_SUFFIX = ".optuna.journal"
 
 
 def journal_path(url: str) -> Path | None:
-    """The journal file beside a SQLite store (None for other databases)."""
-    path = sqlite_path(resolve_url(url))
+    """The journal file beside a SQLite store (None for other databases).
+
+    Raises:
+        TuneError: An in-memory SQLite store or a SQLite URI (no file to put it beside).
+    """
+    try:
+        path = sqlite_path(resolve_url(url))
+    except ValueError as e:
+        raise TuneError(f"{url}: {e}; Optuna's journal goes beside the store's file") from None
     return path.with_name(path.stem + JOURNAL_SUFFIX) if path is not None else None
 
 
@@ -59,8 +66,7 @@ def optuna_storage(url: str | None) -> BaseStorage:
     backend = _backend(url)
     if backend == "sqlite":
         path = journal_path(url)
-        if path is None:
-            raise TuneError(f"{display_name(url)}: an in-memory store has no folder for Optuna's journal")
+        assert path is not None
         path.parent.mkdir(parents=True, exist_ok=True)
         backend_file = JournalFileBackend(str(path))
         return optuna.storages.JournalStorage(backend_file)

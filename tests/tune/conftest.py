@@ -1,6 +1,6 @@
 """The tuner tests: sweeps on tiny Pendulum configs, run by the fake executor into a real store.
 
-They share the sweep-file helpers of tests/studies (sweep_helpers, study_helpers)."""
+They share the sweep-file helpers of tests/studies and the PostgreSQL server of tests/db."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ from pathlib import Path
 
 import pytest
 
-_STUDIES = str(Path(__file__).resolve().parents[1] / "studies")
-if _STUDIES not in sys.path:
-    sys.path.insert(0, _STUDIES)
+_TESTS = Path(__file__).resolve().parents[1]
+for _part in ("studies", "db"):  # sweep_helpers, study_helpers; pg_server
+    if str(_TESTS / _part) not in sys.path:
+        sys.path.insert(0, str(_TESTS / _part))
 
 
 @pytest.fixture(autouse=True)
