@@ -254,34 +254,47 @@ class PackTrainer:
         lp = self.cfg.loop
         if not lp.eval_every or not (epoch % lp.eval_every == 0 or epoch == lp.epochs):
             return {}
-        out = {}
-        for s, m in enumerate(self.members):
-            if not m.active:
-                continue
-            rets, lens = [], []
-            for _ in range(lp.eval_episodes):
-                ret, n = self._eval_episode(s)
-                rets.append(ret)
-                lens.append(n)
-            out[s] = (rets, lens)
-        return out
+        active = [s for s, m in enumerate(self.members) if m.active]
+        return self._eval_episode(active, lp.eval_episodes) if active else {}
 
-    def _eval_episode(self, s: int) -> tuple[float, int]:
-        """One episode of the unperturbed, deterministic policy in member s's eval env."""
-        env = self.eval_envs[s]
-        obs, _ = env.reset()
+    def _eval_episode(self, members: list[int], episodes: int) -> dict[int, tuple[list[float], list[int]]]:
+        """``episodes`` episodes of the unperturbed, deterministic policy in each member's eval env,
+        back to back, the members in lockstep: one actor forward per step for the members still
+        running. Its rows are independent (a member's actions are the ones it computes alone, as
+        in the batched training forward); the statistics are read once, they do not move here."""
         mean, std = self.obs_norm.mean_std()
-        p = {k: v.detach()[s : s + 1] for k, v in self.agent.actor.items()}
-        ret, n, done = 0.0, 0, False
-        while not done:
-            x = self.acting.observe(obs, mean[s], std[s])
-            with torch.inference_mode():
-                a = actor(p, torch.from_numpy(x.astype(np.float32)).view(1, 1, -1)).view(-1).numpy()
-            obs, r, term, trunc, _ = env.step(self.centre + self.half * a)
-            ret += float(r)
-            n += 1
-            done = bool(term or trunc)
-        return ret, n
+        envs, centre, half = self.eval_envs, self.centre, self.half
+        out: dict[int, tuple[list[float], list[int]]] = {s: ([], []) for s in members}
+        running, p = list(members) if episodes > 0 else [], None
+        obs = {s: envs[s].reset()[0] for s in running}
+        ret, n = dict.fromkeys(members, 0.0), dict.fromkeys(members, 0)
+        with torch.inference_mode():
+            while running:
+                if p is None:  # the running members' rows (all of them: the pack's own views)
+                    rows = running if running != list(range(len(self.members))) else None
+                    p = {
+                        k: v.detach() if rows is None else v.detach()[rows]
+                        for k, v in self.agent.actor.items()
+                    }
+                    m_, s_ = mean[running], std[running]
+                x = self.acting.observe(np.stack([obs[s] for s in running]), m_, s_)
+                acts = actor(p, torch.from_numpy(x).unsqueeze(1)).squeeze(1).numpy()
+                done_members = []
+                for a, s in zip(acts, running, strict=True):
+                    obs[s], r, term, trunc, _ = envs[s].step(centre + half * a)
+                    ret[s] += float(r)
+                    n[s] += 1
+                    if term or trunc:
+                        out[s][0].append(ret[s])
+                        out[s][1].append(n[s])
+                        ret[s], n[s] = 0.0, 0
+                        if len(out[s][0]) == episodes:
+                            done_members.append(s)
+                        else:
+                            obs[s] = envs[s].reset()[0]
+                if done_members:
+                    running, p = [s for s in running if s not in done_members], None
+        return out
 
 
 def train_pack(
