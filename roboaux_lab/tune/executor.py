@@ -20,8 +20,12 @@ from roboaux_lab.db import STATES, AttemptStateError, RunStore, StoreError
 from roboaux_lab.studies.spec import StudySpec
 from roboaux_lab.tune.objective import Curve
 
-FINAL = ("succeeded", "diverged", "cancelled")
-"""Store states after which a job never runs again (``failed`` too, once its retries are spent)."""
+STOPPED = ("cancelled", "pruned")
+"""How a job told to stop ends: ``cancelled`` by :func:`cancel_jobs`, ``pruned`` once the store
+and the runner handle stop requests themselves."""
+FINAL = ("succeeded", "diverged", *STOPPED)
+"""Store states after which the tuner waits no more for a job (``failed`` too, once its retries
+are spent)."""
 
 
 @dataclass(frozen=True, slots=True)

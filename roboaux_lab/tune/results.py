@@ -13,6 +13,7 @@ from roboaux_lab.db import resolve_url
 from roboaux_lab.db.engine import display_name
 from roboaux_lab.studies.sweep import SweepSpec
 from roboaux_lab.tune.errors import TuneError
+from roboaux_lab.tune.executor import STOPPED
 from roboaux_lab.tune.objective import Cell, job_score
 from roboaux_lab.tune.storage import journal_path, optuna_storage
 from roboaux_lab.tune.tuner import cells_of, trial_cells
@@ -68,7 +69,7 @@ class SweepResults:
     def epochs_saved(self) -> tuple[int, int]:
         """(job-epochs the stopped jobs did not train, job-epochs trained in all): what pruning saved."""
         full = sweep_epochs(self.sweep)  # every job of a sweep trains its budget's epochs
-        saved = sum(full - n for j, n in self.job_epochs.items() if self.job_states.get(j) == "cancelled")
+        saved = sum(full - n for j, n in self.job_epochs.items() if self.job_states.get(j) in STOPPED)
         return saved, sum(self.job_epochs.values())
 
 
