@@ -1,0 +1,135 @@
+"""The Dask task: one worker slot, running ``roboaux worker`` in a subprocess until it exits.
+
+It runs on a Dask worker's thread. Training happens in the subprocess, so Dask's heartbeats keep
+flowing while torch holds the GIL, and the task does nothing but wait. The subprocess is tied to
+the Dask worker's life (Linux: ``PR_SET_PDEATHSIG``): if the Dask worker process dies, its
+``roboaux worker`` gets SIGTERM, stops at the next epoch boundary and releases its jobs as
+interrupted; if the whole host dies, the jobs' leases expire and any other worker resumes them.
+This module imports only the standard library and, lazily, ``distributed`` and ``psutil``.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+TAIL_LINES = 20
+MIN_RUN_S = 60.0
+"""A slot with less time than this before its deadline starts no worker."""
+
+# Run in the child before it becomes `roboaux worker`: ask the kernel for SIGTERM when the parent
+# (the Dask worker) dies; a parent that died before prctl ran is noticed by the pid check.
+GUARD = (
+    "import ctypes, os, signal, sys\n"
+    "try:\n"
+    "    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG\n"
+    "except (AttributeError, OSError):\n"
+    "    pass  # not Linux: the worker outlives a dead Dask worker and ends on --idle-exit\n"
+    "if os.getppid() != int(sys.argv[1]):\n"
+    "    sys.exit(75)\n"
+    "os.execv(sys.argv[2], sys.argv[2:])\n"
+)
+
+
+@dataclass(frozen=True, slots=True)
+class WorkerSlot:
+    """What one task runs; picklable, built by the submitter."""
+
+    args: tuple[str, ...]
+    """``roboaux worker`` and its options (run as ``python -m roboaux_lab ARGS``)."""
+    stop_event: str
+    """The name of the Dask Event the submitter sets to stop every slot of its run."""
+    sqlite_host: str | None = None
+    """A SQLite store: the only host its workers may run on (the submitter's)."""
+    deadline_s: float | None = None
+    """Stop this many seconds after the Dask worker process started (a batch job's walltime)."""
+
+
+@dataclass(frozen=True, slots=True)
+class SlotExit:
+    host: str
+    pid: int | None
+    """The ``roboaux worker`` process; None if none was started."""
+    code: int | None
+    """Its exit status (negative: killed by that signal); None if none was started."""
+    tail: str
+    """Its last lines of output, or why none was started."""
+    stopped: bool = False
+    """The submitter asked it to stop."""
+
+
+def run_slot(slot: WorkerSlot) -> SlotExit:
+    """The task: start ``roboaux worker``, forward its output, stop it when told; returns its exit."""
+    host = socket.gethostname()
+    if slot.sqlite_host is not None and host != slot.sqlite_host:
+        why = f"the store is a SQLite file on {slot.sqlite_host}; this Dask worker runs on {host}"
+        return SlotExit(host, None, None, why)
+    args = list(slot.args)
+    if slot.deadline_s is not None:
+        left = slot.deadline_s - _process_age_s()
+        if left < MIN_RUN_S:
+            return SlotExit(host, None, None, f"only {left:.0f} s left before this slot's deadline")
+        args += ["--stop-after", f"{left:.0f}"]
+    argv = [sys.executable, "-c", GUARD, str(os.getpid()), sys.executable, "-m", "roboaux_lab", *args]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    tail: collections.deque[str] = collections.deque(maxlen=TAIL_LINES)
+    reader = threading.Thread(target=_forward, args=(proc, tail), daemon=True)
+    reader.start()
+    stopped = _wait(proc, slot.stop_event)
+    reader.join(timeout=5.0)
+    return SlotExit(host, proc.pid, proc.returncode, "".join(tail), stopped)
+
+
+def _wait(proc: subprocess.Popen[str], stop_event: str) -> bool:
+    """Wait for the worker to exit; SIGTERM it (a clean stop) once the stop event is set."""
+    event = _event(stop_event)
+    stopped = False
+    while proc.poll() is None:
+        if stopped or event is None:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=1.0)
+            continue
+        try:
+            stopped = bool(event.wait(timeout=1.0))
+        except Exception:  # the scheduler went away: the worker goes on; the store keeps its results
+            event = None
+        if stopped:
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(signal.SIGTERM)
+    return stopped
+
+
+def _event(name: str) -> Any:
+    try:
+        from distributed import Event
+
+        return Event(name)
+    except Exception:  # not inside a Dask worker (tests calling run_slot directly)
+        return None
+
+
+def _forward(proc: subprocess.Popen[str], tail: collections.deque[str]) -> None:
+    """Each line of the worker's output to the Dask worker's stdout, the last ones kept."""
+    assert proc.stdout is not None
+    prefix = f"[roboaux worker {proc.pid}] "
+    for line in proc.stdout:
+        tail.append(line)
+        with contextlib.suppress(OSError, ValueError):
+            sys.stdout.write(prefix + line)
+            sys.stdout.flush()
+
+
+def _process_age_s() -> float:
+    import psutil
+
+    return time.time() - psutil.Process().create_time()

@@ -1,0 +1,95 @@
+"""``--executor slurm|pbs``: the options' mapping onto dask-jobqueue's clusters, checked on the job
+scripts they would submit (no batch system here), and the walltime arithmetic."""
+
+from __future__ import annotations
+
+import pytest
+
+from roboaux_lab.runner.errors import RunnerError
+from roboaux_lab.runner.executors.batch import cluster_kwargs, hms, jobs_for, margins, walltime_seconds
+from roboaux_lab.runner.executors.options import BatchOptions
+
+OPTS = BatchOptions(
+    cores=8,
+    memory="32GB",
+    walltime="1-02:00:00",
+    partition="cpu",
+    account="lab42",
+    directives=("--gres=gpu:1",),
+    prologue=("source /shared/roboaux/.venv/bin/activate",),
+    python="/shared/roboaux/.venv/bin/python",
+    interface="lo",
+)
+
+
+@pytest.mark.parametrize(
+    ("text", "seconds"),
+    [
+        ("90", 5400),
+        ("90:30", 5430),
+        ("08:00:00", 28800),
+        ("1-02", 93600),
+        ("1-02:30", 95400),
+        ("1-02:30:15", 95415),
+    ],
+)
+def test_slurm_walltime_formats(text: str, seconds: int) -> None:
+    assert walltime_seconds(text) == seconds
+
+
+@pytest.mark.parametrize("text", ["8h", "", "1:2:3:4", "00:00:00", "-5"])
+def test_a_bad_walltime_is_one_line(text: str) -> None:
+    with pytest.raises(RunnerError, match="--walltime"):
+        walltime_seconds(text)
+
+
+def test_workers_stop_before_the_dask_worker_retires_before_the_walltime() -> None:
+    for wall in (600.0, 3600.0, 8 * 3600.0):
+        stop, retire = margins(wall)
+        assert 0 < stop < retire < wall
+        assert wall - stop == min(15 * 60.0, 0.25 * wall)
+    assert jobs_for(10, 4) == 3 and jobs_for(8, 4) == 2 and jobs_for(1, 4) == 1
+    assert hms(95415) == "26:30:15"
+
+
+def _script(kind: str, opts: BatchOptions) -> str:
+    dask_jobqueue = pytest.importorskip("dask_jobqueue")
+    cls = dask_jobqueue.SLURMCluster if kind == "slurm" else dask_jobqueue.PBSCluster
+    cluster = cls(**cluster_kwargs(opts, kind))  # its scheduler runs here, on loopback; nothing is queued
+    try:
+        return str(cluster.job_script())
+    finally:
+        cluster.close()
+
+
+def test_slurm_options_land_in_the_job_script() -> None:
+    script = _script("slurm", OPTS)
+    lines = script.splitlines()
+    wanted = ("-J roboaux", "-p cpu", "-A lab42", "--cpus-per-task=8", "-t 1-02:00:00", "--gres=gpu:1")
+    for directive in wanted:
+        assert f"#SBATCH {directive}" in lines, script
+    assert any(ln.startswith("#SBATCH --mem=") for ln in lines)
+    assert "source /shared/roboaux/.venv/bin/activate" in lines
+    (worker,) = [ln for ln in lines if "distributed.cli.dask_worker" in ln]
+    assert worker.startswith("/shared/roboaux/.venv/bin/python -m distributed.cli.dask_worker")
+    _, retire = margins(walltime_seconds("1-02:00:00"))
+    # one Dask worker per job with one thread per core (a slot each), retiring before the walltime
+    assert "--nthreads 8" in worker and f"--lifetime {retire:.0f}s" in worker and "--interface lo" in worker
+
+
+def test_pbs_options_land_in_the_job_script() -> None:
+    opts = BatchOptions(cores=4, memory="8GB", walltime="90", partition="workq", account="lab42")
+    lines = _script("pbs", opts).splitlines()
+    assert "#PBS -q workq" in lines and "#PBS -A lab42" in lines
+    assert "#PBS -l walltime=01:30:00" in lines  # PBS's own format
+    assert any(ln.startswith("#PBS -l select=1:ncpus=4") for ln in lines)
+
+
+def test_unset_partition_and_account_are_left_to_the_site_defaults() -> None:
+    lines = _script("slurm", BatchOptions(cores=2)).splitlines()
+    assert not [ln for ln in lines if ln.startswith(("#SBATCH -p", "#SBATCH -A"))]
+
+
+def test_bad_cores_is_one_line() -> None:
+    with pytest.raises(RunnerError, match="--job-cores must be at least 1"):
+        cluster_kwargs(BatchOptions(cores=0))
