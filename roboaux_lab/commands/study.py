@@ -13,6 +13,7 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
+from roboaux_lab.commands import remote_options as ro
 from roboaux_lab.commands.errors import clean_errors
 from roboaux_lab.commands.train import parse_sets
 from roboaux_lab.config import PROFILES
@@ -224,6 +225,17 @@ def run(
     retries: Retries = 2,
     prune: Annotated[bool, typer.Option(help="Delete each job's replay files when it succeeds.")] = False,
     studies_dir: StudiesDir = None,
+    executor: ro.Executor = "local",
+    scheduler: ro.Scheduler = None,
+    idle_exit: ro.IdleExit = None,
+    job_cores: ro.JobCores = None,
+    job_memory: ro.JobMemory = None,
+    walltime: ro.Walltime = None,
+    partition: ro.Partition = None,
+    account: ro.Account = None,
+    job_directive: ro.Directive = None,
+    job_prologue: ro.Prologue = None,
+    interface: ro.Interface = None,
 ) -> None:
     """Run (or resume) every job of a study on a pool of workers, with live progress.
 
@@ -232,9 +244,18 @@ def run(
     from roboaux_lab.commands.foreground import run_in_foreground
     from roboaux_lab.runner import RunOptions
 
+    remote = ro.remote_from_cli(
+        executor, scheduler, idle_exit, job_cores, job_memory, walltime, partition, account,
+        job_directive, job_prologue, interface,
+    )  # fmt: skip
     spec = load(name, env, seeds, budget, studies_dir, profile, set_)
     options = RunOptions(workers=workers, pack=pack, runs_dir=runs_dir, max_retries=retries, prune=prune)
     hint = _again("status", name, spec, budget)
+    if remote is not None:  # workers elsewhere, started by Dask: commands/remote.py
+        from roboaux_lab.commands.remote import run_remote_in_foreground
+
+        run_remote_in_foreground(spec, _url(db), options, remote, Console(), status_hint=hint)
+        return
     run_in_foreground(spec, _url(db), options, Console(), status_hint=hint)
 
 
