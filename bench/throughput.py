@@ -4,7 +4,10 @@ One process, one thread, HalfCheetah-v5, the thesis schedule (an epoch is 20 cyc
 (100 env steps per member, then 50 train steps of batch 64)). Each pack runs on both gradient
 paths (``ddpg.backprop`` manual and autograd, see docs/fidelity.md), the manual rows with three aux
 sets and the autograd rows with two, and the pack of 3 with all four losses once more on each path
-with ``ROBOAUX_KERNELS=torch`` (no fused C kernels). Every configuration is measured
+with ``ROBOAUX_KERNELS=torch`` (no fused C kernels). One more row, "none, whole epochs", is the pack
+of 1 without aux as the runner trains it: blocks of 10 whole epochs, one of which evaluates (3
+episodes), a checkpoint after each into a temporary workdir (the sink is in memory, no store);
+only training env steps count. Every configuration is measured
 in interleaved rounds (the order is reversed every other round, SB3 is re-measured next to each
 pack size) and the median over all timed epochs is reported, because a shared machine drifts.
 
@@ -22,8 +25,13 @@ from __future__ import annotations
 import os
 
 # One thread everywhere, before numpy / torch load their thread pools.
-for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS",
-             "VECLIB_MAXIMUM_THREADS"):
+for _var in (
+    "OMP_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+):
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
@@ -33,6 +41,7 @@ import platform  # noqa: E402
 import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass, field  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -50,6 +59,7 @@ except RuntimeError:  # already set by an earlier parallel op; intra-op threads 
 from roboaux_lab.agent import kernels  # noqa: E402
 from roboaux_lab.agent.envs import make_env  # noqa: E402
 from roboaux_lab.config import make_config  # noqa: E402
+from roboaux_lab.train import loop as loop_module  # noqa: E402
 from roboaux_lab.train.loop import PackTrainer  # noqa: E402
 from roboaux_lab.train.sink import MemorySink  # noqa: E402
 
@@ -68,6 +78,8 @@ FALLBACK = (3, "all4", "all4/torch")
 DECISION = (3, "all4", 0.85)
 AUX_LABELS = {"none": "without aux", "caus": "with caus", "all4": "with all four aux losses"}
 SB3 = "sb3-ddpg"
+WHOLE = "none, whole epochs"  # eval every 10 epochs and a checkpoint per epoch included
+WHOLE_TARGET = 1.5  # x SB3 DDPG's env steps/s, per member
 TARGETS = (  # (pack size, aux set, minimum ratio vs SB3 DDPG)
     (1, "none", 1.5),
     (3, "all4", 2.0),
@@ -108,6 +120,7 @@ SB3_DIFFERENCES = (
 
 # --- measurements -----------------------------------------------------------------------------
 
+
 @dataclass
 class Sample:
     """One timed epoch: env steps per member and the wall time they took, training included."""
@@ -115,6 +128,8 @@ class Sample:
     steps_per_member: int
     seconds: float
     logged_rate: float | None = None  # the trainer's own perf/env_steps_per_s (roboaux only)
+    eval_seconds: float = 0.0  # whole-epoch rows: of ``seconds``, evaluation and checkpoints
+    checkpoint_seconds: float = 0.0
 
     @property
     def rate(self) -> float:
@@ -134,12 +149,23 @@ class Config:
 
 class RoboauxBench:
     def __init__(
-        self, members: int, aux: tuple[str, ...], cycles: int, total_epochs: int, ops: str = "c",
+        self,
+        members: int,
+        aux: tuple[str, ...],
+        cycles: int,
+        total_epochs: int,
+        ops: str = "c",
         backprop: str = "manual",
     ) -> None:
         self.ops = ops  # ROBOAUX_KERNELS while this pack trains: "c" (fused kernels) or "torch"
-        overrides = {"env.id": ENV_ID, "aux.losses": list(aux), "loop.epochs": total_epochs,
-                     "loop.eval_every": 0, "loop.cycles": cycles, "ddpg.backprop": backprop}
+        overrides = {
+            "env.id": ENV_ID,
+            "aux.losses": list(aux),
+            "loop.epochs": total_epochs,
+            "loop.eval_every": 0,
+            "loop.cycles": cycles,
+            "ddpg.backprop": backprop,
+        }
         os.environ[kernels.ENV_SWITCH] = ops  # the agent picks its LN op when it is built
         kernels.reset()
         cfgs = [make_config(budget="full", overrides={**overrides, "seed": s}) for s in range(members)]
@@ -193,6 +219,54 @@ class SB3Bench:
         return out
 
 
+class WholeEpochBench:
+    """A pack of 1 without aux as the runner trains it: evaluation at the config's schedule (3
+    episodes every 10 epochs) and a checkpoint after every epoch into a temporary workdir. One
+    sample is a block of ``eval_every`` consecutive epochs (exactly one of them evaluates), so
+    the rate is what a whole run gets; the eval steps are not counted as env steps."""
+
+    def __init__(self, cycles: int, total_epochs: int, tmp: Path) -> None:
+        overrides = {"env.id": ENV_ID, "aux.losses": [], "loop.epochs": total_epochs, "loop.cycles": cycles}
+        cfg = make_config(budget="full", overrides=overrides)
+        self.lp = cfg.loop
+        self.block = self.lp.eval_every
+        workdir = tmp / "whole-epochs-member0"
+        workdir.mkdir(parents=True)
+        self.seconds = {"eval": 0.0, "checkpoint": 0.0}
+        self.trainer = PackTrainer([cfg], MemorySink(), [workdir])
+        self.trainer._evaluate = self._timed("eval", self.trainer._evaluate)  # type: ignore[method-assign]
+        self.warm = False
+
+    def _timed(self, key: str, fn: Any) -> Any:
+        def timed(*args: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return fn(*args)
+            finally:
+                self.seconds[key] += time.perf_counter() - t0
+
+        return timed
+
+    def measure(self, epochs: int) -> list[Sample]:
+        """One block of ``eval_every`` epochs per call (``epochs`` is the other rows' count)."""
+        torch.set_grad_enabled(True)
+        save = loop_module.save_checkpoints
+        loop_module.save_checkpoints = self._timed("checkpoint", save)
+        try:
+            if not self.warm:
+                self.trainer._epoch()  # epoch 1: warm-up cycles, calibration, first allocations
+                self.warm = True
+            self.seconds = {"eval": 0.0, "checkpoint": 0.0}
+            t0 = time.perf_counter()
+            for _ in range(self.block):
+                self.trainer._epoch()
+            seconds = time.perf_counter() - t0
+        finally:
+            loop_module.save_checkpoints = save
+        steps = self.block * self.lp.cycles * self.lp.rollout_steps
+        return [Sample(steps, seconds, None, self.seconds["eval"], self.seconds["checkpoint"])]
+
+
 def raw_env_rate(steps: int, seed: int = 0) -> float:
     """env.step/s of HalfCheetah with pre-drawn random actions (resets included, but rare)."""
     env = make_env(ENV_ID)
@@ -210,6 +284,7 @@ def raw_env_rate(steps: int, seed: int = 0) -> float:
 
 
 # --- machine ----------------------------------------------------------------------------------
+
 
 def cpu_model() -> str:
     try:
@@ -252,6 +327,7 @@ def machine_info() -> dict[str, Any]:
 
 # --- the run ----------------------------------------------------------------------------------
 
+
 def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -266,22 +342,27 @@ def variants(s: int) -> list[tuple[str, str, str]]:
     return out
 
 
-def run(rounds: int, epochs: int, cycles: int, raw_steps: int) -> dict[str, Any]:
+def run(rounds: int, epochs: int, cycles: int, raw_steps: int, tmp: Path) -> dict[str, Any]:
     total_epochs = 1 + rounds * epochs
     epoch_steps = cycles * make_config(budget="full").loop.rollout_steps
     configs: dict[tuple[int, str], Config] = {}
-    benches: dict[tuple[int, str], RoboauxBench | SB3Bench] = {}
+    benches: dict[tuple[int, str], RoboauxBench | SB3Bench | WholeEpochBench] = {}
     for s in PACK_SIZES:
         for row, aux, ops in variants(s):
             configs[s, row] = Config(row, s, AUX_SETS[aux])
             benches[s, row] = RoboauxBench(s, AUX_SETS[aux], cycles, total_epochs, ops, row.split()[0])
+        if s == 1:  # manual, no aux, as the runner trains it
+            configs[1, WHOLE] = Config(WHOLE, 1, ())
+            benches[1, WHOLE] = WholeEpochBench(cycles, 2 + rounds * make_config().loop.eval_every, tmp)
     sb3 = Config(SB3, 1, None)
     sb3_bench = SB3Bench(epoch_steps)
     raw: list[float] = []
-    # One round: raw env rate, then per pack size SB3 followed by that size's rows on both paths.
+    # One round: raw env rate, then per pack size SB3 followed by that size's rows on both paths
+    # (S = 1: the whole-epoch row first, beside SB3).
     plan: list[tuple[int, str] | None] = []
     for s in PACK_SIZES:
         plan.append(None)
+        plan += [(1, WHOLE)] if s == 1 else []
         plan += [(s, row) for row, _, _ in variants(s)]
     t_start = time.perf_counter()
     for r in range(rounds):
@@ -293,8 +374,10 @@ def run(rounds: int, epochs: int, cycles: int, raw_steps: int) -> dict[str, Any]
             samples = bench.measure(epochs)
             cfg.samples += samples
             rates = ", ".join(f"{x.rate:,.0f}" for x in samples)
-            log(f"  {cfg.name:>19} S={cfg.members}: {rates} env steps/s per member"
-                f"  [{time.perf_counter() - t_start:,.0f}s]")
+            log(
+                f"  {cfg.name:>19} S={cfg.members}: {rates} env steps/s per member"
+                f"  [{time.perf_counter() - t_start:,.0f}s]"
+            )
     return {"configs": configs, "sb3": sb3, "raw": raw, "epoch_steps": epoch_steps}
 
 
@@ -302,30 +385,73 @@ def summarise(res: dict[str, Any], meta: dict[str, Any], settings: dict[str, Any
     sb3: Config = res["sb3"]
     base = sb3.median()
     raw = statistics.median(res["raw"])
-    rows = [{"config": SB3, "members": 1, "per_member": base, "aggregate": base,
-             "ratio_per_member": 1.0, "ratio_aggregate": 1.0,
-             "spread": [min(s.rate for s in sb3.samples), max(s.rate for s in sb3.samples)],
-             "samples": [s.rate for s in sb3.samples]}]
+    rows = [
+        {
+            "config": SB3,
+            "members": 1,
+            "per_member": base,
+            "aggregate": base,
+            "ratio_per_member": 1.0,
+            "ratio_aggregate": 1.0,
+            "spread": [min(s.rate for s in sb3.samples), max(s.rate for s in sb3.samples)],
+            "samples": [s.rate for s in sb3.samples],
+        }
+    ]
     for (s, name), cfg in res["configs"].items():
         pm = cfg.median()
-        rows.append({
-            "config": f"roboaux {name}", "aux": name, "members": s, "per_member": pm, "aggregate": s * pm,
-            "ratio_per_member": pm / base, "ratio_aggregate": s * pm / base,
-            "spread": [min(x.rate for x in cfg.samples), max(x.rate for x in cfg.samples)],
-            "samples": [x.rate for x in cfg.samples],
-            "logged_samples": [x.logged_rate for x in cfg.samples],
-        })
+        rows.append(
+            {
+                "config": f"roboaux {name}",
+                "aux": name,
+                "members": s,
+                "per_member": pm,
+                "aggregate": s * pm,
+                "ratio_per_member": pm / base,
+                "ratio_aggregate": s * pm / base,
+                "spread": [min(x.rate for x in cfg.samples), max(x.rate for x in cfg.samples)],
+                "samples": [x.rate for x in cfg.samples],
+                "logged_samples": [x.logged_rate for x in cfg.samples],
+            }
+        )
     targets = []
     for s, name, need in TARGETS:
         pm = res["configs"][s, f"manual {name}"].median()
         bound = raw / s / base
-        targets.append({
-            "target": f"pack of {s} {AUX_LABELS[name]} >= {need:g}x SB3 DDPG",
-            "members": s, "aux": name, "need": need,
-            "ratio_per_member": pm / base, "met_per_member": pm / base >= need,
-            "ratio_aggregate": s * pm / base, "met_aggregate": s * pm / base >= need,
-            "per_member_bound": bound, "per_member_reachable": bound >= need,
-        })
+        targets.append(
+            {
+                "target": f"pack of {s} {AUX_LABELS[name]} >= {need:g}x SB3 DDPG",
+                "members": s,
+                "aux": name,
+                "need": need,
+                "ratio_per_member": pm / base,
+                "met_per_member": pm / base >= need,
+                "ratio_aggregate": s * pm / base,
+                "met_aggregate": s * pm / base >= need,
+                "per_member_bound": bound,
+                "per_member_reachable": bound >= need,
+            }
+        )
+    w = res["configs"][1, WHOLE]
+    targets.append(
+        {
+            "target": f"pack of 1 without aux, whole epochs (eval, checkpoints) >= {WHOLE_TARGET:g}x SB3",
+            "members": 1,
+            "aux": "none",
+            "need": WHOLE_TARGET,
+            "ratio_per_member": w.median() / base,
+            "met_per_member": w.median() / base >= WHOLE_TARGET,
+            "ratio_aggregate": w.median() / base,
+            "met_aggregate": w.median() / base >= WHOLE_TARGET,
+            "per_member_bound": raw / base,
+            "per_member_reachable": raw / base >= WHOLE_TARGET,
+        }
+    )
+    spent = sum(x.seconds for x in w.samples)
+    whole = {
+        "eval_share": sum(x.eval_seconds for x in w.samples) / spent,
+        "checkpoint_share": sum(x.checkpoint_seconds for x in w.samples) / spent,
+        "over_training_only": w.median() / res["configs"][1, "manual none"].median(),
+    }
     fs, faux, fname = FALLBACK
     med = {key: cfg.median() for key, cfg in res["configs"].items()}
     fused_over_torch = {bp: med[fs, f"{bp} {faux}"] / med[fs, f"{bp} {fname}"] for bp in PATHS}
@@ -333,85 +459,143 @@ def summarise(res: dict[str, Any], meta: dict[str, Any], settings: dict[str, Any
     ratio = med[ds, f"autograd {daux}"] / med[ds, f"manual {daux}"]
     paths = {  # autograd over manual, per pack size and aux set both paths ran
         f"S={s} {name}": med[s, f"autograd {name}"] / med[s, f"manual {name}"]
-        for s in PACK_SIZES for name in PATHS["autograd"]
+        for s in PACK_SIZES
+        for name in PATHS["autograd"]
     }
-    decision = {"row": f"S={ds} {daux}", "autograd_over_manual": ratio, "bar": bar,
-                "delete_manual": ratio >= bar, "autograd_over_manual_all": paths}
-    return {"machine": meta, "settings": settings, "fused_over_torch_ops": fused_over_torch,
-            "decision": decision,
-            "sb3_kwargs": {k: str(v) for k, v in SB3_KWARGS.items()},
-            "sb3_differences": list(SB3_DIFFERENCES), "raw_env_steps_per_s": raw,
-            "raw_env_samples": res["raw"], "rows": rows, "targets": targets}
+    decision = {
+        "row": f"S={ds} {daux}",
+        "autograd_over_manual": ratio,
+        "bar": bar,
+        "delete_manual": ratio >= bar,
+        "autograd_over_manual_all": paths,
+    }
+    return {
+        "machine": meta,
+        "settings": settings,
+        "fused_over_torch_ops": fused_over_torch,
+        "decision": decision,
+        "whole_epochs": whole,
+        "sb3_kwargs": {k: str(v) for k, v in SB3_KWARGS.items()},
+        "sb3_differences": list(SB3_DIFFERENCES),
+        "raw_env_steps_per_s": raw,
+        "raw_env_samples": res["raw"],
+        "rows": rows,
+        "targets": targets,
+    }
 
 
 def report(out: dict[str, Any]) -> None:
     m, st = out["machine"], out["settings"]
     print(f"\nroboaux-lab throughput benchmark  {m['date']}")
     print(f"machine: {m['cpu']} ({m['cores']} cores; {m['platform']})")
-    print(f"python {m['python']}  torch {m['torch']}  numpy {m['numpy']}  stable-baselines3 "
-          f"{m['stable_baselines3']}  gymnasium {m['gymnasium']}  mujoco {m['mujoco']}")
-    print(f"threads: torch {m['torch_threads']}, OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}; "
-          f"load average at start {m['loadavg_start'][0]:.2f}, at end {m['loadavg_end'][0]:.2f}")
-    print(f"env {ENV_ID}; epoch = {st['cycles']} cycles x (100 env steps per member, then 50 train steps of "
-          f"batch 64); {st['rounds']} interleaved round(s) x {st['epochs']} timed epoch(s) after 1 untimed; "
-          f"median over timed epochs" + ("   [--quick: NOT for reporting]" if st["quick"] else ""))
+    print(
+        f"python {m['python']}  torch {m['torch']}  numpy {m['numpy']}  stable-baselines3 "
+        f"{m['stable_baselines3']}  gymnasium {m['gymnasium']}  mujoco {m['mujoco']}"
+    )
+    print(
+        f"threads: torch {m['torch_threads']}, OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}; "
+        f"load average at start {m['loadavg_start'][0]:.2f}, at end {m['loadavg_end'][0]:.2f}"
+    )
+    print(
+        f"env {ENV_ID}; epoch = {st['cycles']} cycles x (100 env steps per member, then 50 train steps of "
+        f"batch 64); {st['rounds']} interleaved round(s) x {st['epochs']} timed epoch(s) after 1 untimed; "
+        f"median over timed epochs" + ("   [--quick: NOT for reporting]" if st["quick"] else "")
+    )
     print()
-    head = (f"{'config':<28}{'S':>3}{'steps/s/member':>16}{'aggregate':>11}{'x SB3/member':>14}"
-            f"{'x SB3 aggr.':>13}   spread (min-max per member)")
+    head = (
+        f"{'config':<28}{'S':>3}{'steps/s/member':>16}{'aggregate':>11}{'x SB3/member':>14}"
+        f"{'x SB3 aggr.':>13}   spread (min-max per member)"
+    )
     print(head)
     print("-" * len(head))
     for r in out["rows"]:
         lo, hi = r["spread"]
-        print(f"{r['config']:<28}{r['members']:>3}{r['per_member']:>16,.0f}{r['aggregate']:>11,.0f}"
-              f"{r['ratio_per_member']:>14.2f}{r['ratio_aggregate']:>13.2f}   {lo:,.0f}-{hi:,.0f}")
+        print(
+            f"{r['config']:<28}{r['members']:>3}{r['per_member']:>16,.0f}{r['aggregate']:>11,.0f}"
+            f"{r['ratio_per_member']:>14.2f}{r['ratio_aggregate']:>13.2f}   {lo:,.0f}-{hi:,.0f}"
+        )
     raw = out["raw_env_steps_per_s"]
     base = out["rows"][0]["per_member"]
     print(f"\nraw {ENV_ID} env.step (pre-drawn random actions, no policy, no training): {raw:,.0f} steps/s")
-    print("per-member upper bound = raw / S (ignoring all training): "
-          + ", ".join(f"S={s}: {raw / s:,.0f}/s = {raw / s / base:.2f}x SB3" for s in PACK_SIZES))
+    print(
+        "per-member upper bound = raw / S (ignoring all training): "
+        + ", ".join(f"S={s}: {raw / s:,.0f}/s = {raw / s / base:.2f}x SB3" for s in PACK_SIZES)
+    )
     fs, faux, fname = FALLBACK
     loaded = "loaded" if kernels.library() is not None else "NOT loaded: every row used torch ops"
     ratios = ", ".join(f"{bp} {x:.2f}x" for bp, x in out["fused_over_torch_ops"].items())
-    print(f"fused C kernels vs the torch ops of a machine without a compiler (S={fs}, {faux}): "
-          f"{ratios} (the '{fname}' rows above; kernels {loaded})")
+    print(
+        f"fused C kernels vs the torch ops of a machine without a compiler (S={fs}, {faux}): "
+        f"{ratios} (the '{fname}' rows above; kernels {loaded})"
+    )
     d = out["decision"]
-    print("autograd / manual, aggregate: " + ", ".join(
-        f"{k} {v:.2f}" for k, v in d["autograd_over_manual_all"].items()))
+    print(
+        "autograd / manual, aggregate: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in d["autograd_over_manual_all"].items())
+    )
     verdict = "delete the manual path" if d["delete_manual"] else "keep the manual path"
-    print(f"decision rule (issue 10): autograd / manual on {d['row']} = {d['autograd_over_manual']:.2f}, "
-          f"{'>=' if d['delete_manual'] else '<'} {d['bar']:.2f}: {verdict}")
+    print(
+        f"decision rule (issue 10): autograd / manual on {d['row']} = {d['autograd_over_manual']:.2f}, "
+        f"{'>=' if d['delete_manual'] else '<'} {d['bar']:.2f}: {verdict}"
+    )
+    w = out["whole_epochs"]
+    print(
+        f"whole epochs (S=1, no aux; every 10th evaluates 3 episodes, a checkpoint after each, into a "
+        f"temporary workdir; eval steps not counted): evaluation {100 * w['eval_share']:.1f}% and "
+        f"checkpoints {100 * w['checkpoint_share']:.1f}% of the time; {w['over_training_only']:.2f}x "
+        "the training-only rate of 'manual none' S=1"
+    )
     print("\ntargets (ratio per member | aggregate = S x per member):")
     for t in out["targets"]:
         ok = {True: "MET", False: "not met"}
         note = "" if t["per_member_reachable"] else "  (per-member target above the raw-env bound)"
-        print(f"  {t['target']}: per member {t['ratio_per_member']:.2f}x {ok[t['met_per_member']]}"
-              f" | aggregate {t['ratio_aggregate']:.2f}x {ok[t['met_aggregate']]}"
-              f"   [per-member bound {t['per_member_bound']:.2f}x]{note}")
-    print(f"\nnote: every member of a pack steps its own env on the same thread, so a member's rate is at "
-          f"most raw/S; for S=8 that is {raw / 8:,.0f} steps/s, {raw / 8 / base:.2f}x SB3, "
-          "before any training.")
-    gaps = [abs(x / y - 1) for r in out["rows"] if "logged_samples" in r
-            for x, y in zip(r["logged_samples"], r["samples"], strict=True) if x]
+        print(
+            f"  {t['target']}: per member {t['ratio_per_member']:.2f}x {ok[t['met_per_member']]}"
+            f" | aggregate {t['ratio_aggregate']:.2f}x {ok[t['met_aggregate']]}"
+            f"   [per-member bound {t['per_member_bound']:.2f}x]{note}"
+        )
+    print(
+        f"\nnote: every member of a pack steps its own env on the same thread, so a member's rate is at "
+        f"most raw/S; for S=8 that is {raw / 8:,.0f} steps/s, {raw / 8 / base:.2f}x SB3, "
+        "before any training."
+    )
+    gaps = [
+        abs(x / y - 1)
+        for r in out["rows"]
+        if "logged_samples" in r
+        for x, y in zip(r["logged_samples"], r["samples"], strict=True)
+        if x
+    ]
     if gaps:
-        print(f"check: the trainer's own perf/env_steps_per_s is within {100 * max(gaps):.1f}% of the "
-              "timed _epoch() rates (it leaves out the end-of-epoch metrics and sink calls)")
-    print("\nSB3 DDPG set-up: MlpPolicy net_arch pi=[64, 64] qf=[64, 64], batch 64, buffer 1e6, "
-          "learning_starts 500, train_freq (100, 'step'), gradient_steps 50, gamma 0.99, tau 0.001, "
-          "learning_rate 1e-3, action_noise None, device cpu, no eval. Differences from the thesis set-up:")
+        print(
+            f"check: the trainer's own perf/env_steps_per_s is within {100 * max(gaps):.1f}% of the "
+            "timed _epoch() rates (it leaves out the end-of-epoch metrics and sink calls)"
+        )
+    print(
+        "\nSB3 DDPG set-up: MlpPolicy net_arch pi=[64, 64] qf=[64, 64], batch 64, buffer 1e6, "
+        "learning_starts 500, train_freq (100, 'step'), gradient_steps 50, gamma 0.99, tau 0.001, "
+        "learning_rate 1e-3, action_noise None, device cpu, no eval. Differences from the thesis set-up:"
+    )
     for d in out["sb3_differences"]:
         print(f"  - {d}")
-    print("roboaux: full budget, thesis profile, continuous normaliser, per-epoch diagnostics on (defaults); "
-          "eval off.")
+    print(
+        "roboaux: full budget, thesis profile, continuous normaliser, per-epoch diagnostics on (defaults); "
+        "eval off."
+    )
     print("Compare only numbers from one run: the machine is shared and drifts by up to 1.4x within an hour.")
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--rounds", type=int, default=3, help="interleaved rounds (default 3)")
-    p.add_argument("--epochs", type=int, default=2,
-                   help="timed epochs per configuration and round (default 2)")
-    p.add_argument("--quick", action="store_true",
-                   help="check the script works: 1 round, 1 timed epoch of 7 cycles, short raw-env run")
+    p.add_argument(
+        "--epochs", type=int, default=2, help="timed epochs per configuration and round (default 2)"
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="check the script works: 1 round, 1 timed epoch of 7 cycles, short raw-env run",
+    )
     p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON")
     a = p.parse_args(argv)
     cycles = make_config(budget="full").loop.cycles
@@ -426,11 +610,17 @@ def main(argv: list[str] | None = None) -> int:
         import stable_baselines3  # noqa: F401
     except ImportError:
         p.error("stable-baselines3 is missing: .venv/bin/pip install -e '.[bench]' (or run `make bench`)")
-    settings = {"rounds": a.rounds, "epochs": a.epochs, "cycles": cycles, "raw_env_steps": raw_steps,
-                "quick": a.quick}
+    settings = {
+        "rounds": a.rounds,
+        "epochs": a.epochs,
+        "cycles": cycles,
+        "raw_env_steps": raw_steps,
+        "quick": a.quick,
+    }
     meta = machine_info()
     t0 = time.perf_counter()
-    res = run(a.rounds, a.epochs, cycles, raw_steps)
+    with tempfile.TemporaryDirectory(prefix="roboaux-bench-") as tmp:
+        res = run(a.rounds, a.epochs, cycles, raw_steps, Path(tmp))
     meta["loadavg_end"] = os.getloadavg()
     meta["wall_s"] = time.perf_counter() - t0
     out = summarise(res, meta, settings)
