@@ -8,7 +8,7 @@ commands' module stays as it is). Optuna's storage sits beside the run store
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
@@ -17,6 +17,9 @@ from roboaux_lab.commands.errors import clean_errors
 from roboaux_lab.commands.report import FormatOpt, OutOpt, _reported, _show, report_app
 from roboaux_lab.commands.study import Db, RunsDir, StudiesDir, default_studies_dir
 from roboaux_lab.studies.sweep import SweepSpec, load_sweep, sweep_files, with_budget
+
+if TYPE_CHECKING:
+    from roboaux_lab.tune import Executor
 
 tune_app = typer.Typer(
     name="tune",
@@ -118,7 +121,7 @@ def run(
     console.print(tune_output.status(load_results(spec, url), _where(url), dashboard_target(url)))
 
 
-def _executor(kind: str, spec: SweepSpec, url: str, runs_dir: Path, retries: int):  # type: ignore[no-untyped-def]
+def _executor(kind: str, spec: SweepSpec, url: str, runs_dir: Path, retries: int) -> Executor:
     from roboaux_lab.tune import FakeExecutor
 
     if kind == "fake":

@@ -11,7 +11,7 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
-from roboaux_lab.tune.results import SweepResults, TrialRow
+from roboaux_lab.tune.results import SweepResults, TrialRow, sweep_epochs
 
 STYLES = {"COMPLETE": "green", "PRUNED": "yellow", "FAIL": "red", "RUNNING": "cyan", "WAITING": "dim"}
 
@@ -62,9 +62,10 @@ def status(results: SweepResults, where: str, dashboard: str) -> RenderableType:
     )
     table = Table("trial", "label", "state", "value", "params", "epochs", "jobs", "reason", box=None,
                   header_style="bold", padding=(0, 1))  # fmt: skip
+    epochs = sweep_epochs(sweep)
     for t in results.trials:
         trained = sum(results.job_epochs.get(j, 0) for j in t.jobs)
-        planned = len(t.jobs) * _epochs(results)
+        planned = len(t.jobs) * epochs
         table.add_row(
             str(t.number),
             t.label,
@@ -90,9 +91,3 @@ def status(results: SweepResults, where: str, dashboard: str) -> RenderableType:
         lines.append(Text(f"best: trial {best.number}, {best.value:.4g}: {params_text(best.params)}"))
     lines.append(Text(f"dashboard: optuna-dashboard {dashboard}", style="dim"))
     return Group(*lines)
-
-
-def _epochs(results: SweepResults) -> int:
-    from roboaux_lab.tune.results import sweep_epochs
-
-    return sweep_epochs(results.sweep)
