@@ -1,7 +1,13 @@
 """``--executor slurm|pbs``: the options' mapping onto dask-jobqueue's clusters, checked on the job
-scripts they would submit (no batch system here), and the walltime arithmetic."""
+scripts they would submit (no batch system here), the walltime arithmetic, and the plain
+alternative scripts/roboaux-worker.sbatch run with a stand-in ``roboaux`` and ``squeue``."""
 
 from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -93,3 +99,48 @@ def test_unset_partition_and_account_are_left_to_the_site_defaults() -> None:
 def test_bad_cores_is_one_line() -> None:
     with pytest.raises(RunnerError, match="--job-cores must be at least 1"):
         cluster_kwargs(BatchOptions(cores=0))
+
+
+SBATCH = Path(__file__).resolve().parents[2] / "scripts" / "roboaux-worker.sbatch"
+
+
+def _fake_venv(tmp_path: Path, time_left: str) -> Path:
+    """A venv whose `roboaux` prints its arguments and whose `squeue` reports ``time_left``."""
+    venv = tmp_path / "venv"
+    (venv / "bin").mkdir(parents=True)
+    (venv / "bin" / "python").symlink_to(sys.executable)
+    (venv / "bin" / "roboaux").write_text('#!/bin/sh\nfor a in "$@"; do echo "$a"; done\n')
+    (venv / "bin" / "squeue").write_text(f'#!/bin/sh\necho "{time_left}"\n')
+    for tool in ("roboaux", "squeue"):
+        (venv / "bin" / tool).chmod(0o755)
+    (venv / "bin" / "activate").write_text(f'PATH="{venv / "bin"}:$PATH"\n')
+    return venv
+
+
+@pytest.mark.parametrize(("left", "stop_after"), [("2:00:00", 6300), ("1-00:00:00", 85500), ("10:00", 60)])
+def test_the_sbatch_script_runs_a_worker_that_stops_before_the_walltime(
+    tmp_path: Path, left: str, stop_after: int
+) -> None:
+    env = {
+        "PATH": os.environ["PATH"],
+        "HOME": str(tmp_path),
+        "ROBOAUX_DB": "postgresql+psycopg://roboaux@dbhost/roboaux",
+        "ROBOAUX_RUNS": "/shared/runner",
+        "ROBOAUX_VENV": str(_fake_venv(tmp_path, left)),
+        "ROBOAUX_STUDY": "individual-losses",
+        "SLURM_JOB_ID": "42",
+    }
+    out = subprocess.run(["bash", str(SBATCH)], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    args = out.stdout.split()
+    assert args[:5] == ["worker", "--db", env["ROBOAUX_DB"], "--runs-dir", "/shared/runner"]
+    assert args[args.index("--stop-after") + 1] == str(stop_after)
+    assert args[args.index("--study") + 1] == "individual-losses"
+    lines = SBATCH.read_text().splitlines()
+    assert "#SBATCH --signal=B:TERM@600" in lines  # Slurm's own SIGTERM: the same clean stop
+
+
+def test_the_sbatch_script_refuses_to_start_without_a_store(tmp_path: Path) -> None:
+    env = {"PATH": os.environ["PATH"], "ROBOAUX_RUNS": "/shared/runner"}
+    out = subprocess.run(["bash", str(SBATCH)], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode != 0 and "set ROBOAUX_DB" in out.stderr

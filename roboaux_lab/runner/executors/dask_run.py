@@ -15,7 +15,6 @@ import socket
 import time
 import uuid
 from collections.abc import Callable
-from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -85,6 +84,7 @@ def run_on_dask(
                 f"roboaux-stop-{uuid.uuid4().hex}",
                 sqlite_host=here if sqlite else None,
                 deadline_s=deadline_s,
+                command=remote.worker_command,
             )
             sizes = pack_sizes(jobs, options.workers, options.pack)
             watch = StoreWatch(store, spec.store_name, jobs, events or NoEvents())
@@ -202,14 +202,15 @@ class _Slots:
 
     def _stop(self) -> None:
         """Tell every slot to stop (idle workers exit at once, busy ones at an epoch boundary)."""
-        from distributed import Event, wait
+        from distributed import Event
 
         try:
             Event(self.slot.stop_event, client=self.client).set()
-            if self.futures:
-                wait(list(self.futures), timeout=STOP_GRACE_S)
-        except (OSError, TimeoutError, FutureTimeout):
-            pass  # they stop on their own; the store settles what they leave running
+        except (OSError, TimeoutError):
+            return  # they stop on their own; the store settles what they leave running
+        deadline = time.monotonic() + STOP_GRACE_S
+        while time.monotonic() < deadline and not all(f.done() for f in self.futures):
+            time.sleep(0.2)
 
 
 def _describe(exit_: SlotExit | None) -> str:

@@ -48,6 +48,8 @@ class RemoteOptions:
     connect_timeout_s: float = 10.0
     worker_args: tuple[str, ...] = ()
     """More ``roboaux worker`` options for every task (e.g. lease settings)."""
+    worker_command: tuple[str, ...] = ()
+    """What runs ``worker ARGS`` on the Dask workers (default: their Python's ``-m roboaux_lab``)."""
     batch: BatchOptions = field(default_factory=BatchOptions)
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -45,13 +46,15 @@ class WorkerSlot:
     """What one task runs; picklable, built by the submitter."""
 
     args: tuple[str, ...]
-    """``roboaux worker`` and its options (run as ``python -m roboaux_lab ARGS``)."""
+    """``worker`` and its options (run as ``python -m roboaux_lab ARGS``)."""
     stop_event: str
     """The name of the Dask Event the submitter sets to stop every slot of its run."""
     sqlite_host: str | None = None
     """A SQLite store: the only host its workers may run on (the submitter's)."""
     deadline_s: float | None = None
     """Stop this many seconds after the Dask worker process started (a batch job's walltime)."""
+    command: tuple[str, ...] = ()
+    """What runs ``args`` (default: this Python's ``-m roboaux_lab``), e.g. a container's ``roboaux``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,7 +82,10 @@ def run_slot(slot: WorkerSlot) -> SlotExit:
         if left < MIN_RUN_S:
             return SlotExit(host, None, None, f"only {left:.0f} s left before this slot's deadline")
         args += ["--stop-after", f"{left:.0f}"]
-    argv = [sys.executable, "-c", GUARD, str(os.getpid()), sys.executable, "-m", "roboaux_lab", *args]
+    command = list(slot.command) or [sys.executable, "-m", "roboaux_lab"]
+    if not os.path.isabs(command[0]):
+        command[0] = shutil.which(command[0]) or command[0]  # execv takes a path
+    argv = [sys.executable, "-c", GUARD, str(os.getpid()), *command, *args]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     tail: collections.deque[str] = collections.deque(maxlen=TAIL_LINES)
