@@ -1,5 +1,5 @@
-"""The root ``roboaux`` app: ``--version``, ``train``, and the ``study``, ``tune``, ``db`` and ``report``
-groups."""
+"""The root ``roboaux`` app: ``--version``, ``train``, ``worker``, and the ``study``, ``tune``, ``db``
+and ``report`` groups."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from roboaux_lab.commands.report import report_app
 from roboaux_lab.commands.study import study_app
 from roboaux_lab.commands.train import train
 from roboaux_lab.commands.tune import tune_app  # also adds `report tune`
+from roboaux_lab.commands.worker import worker
 
 app = typer.Typer(
     name="roboaux",
@@ -47,6 +48,7 @@ def _root(
 app.command()(train)
 app.add_typer(study_app, name="study")
 app.add_typer(tune_app, name="tune")
+app.command()(worker)
 app.add_typer(db_app, name="db")
 app.add_typer(report_app, name="report")
 

@@ -261,6 +261,37 @@ def run(
 
 @study_app.command()
 @clean
+def submit(
+    name: Name,
+    budget: Budget = None,
+    profile: Profile = None,
+    set_: Sets = None,
+    env: Env = None,
+    seeds: Seeds = None,
+    db: Db = None,
+    retries: Retries = 2,
+    studies_dir: StudiesDir = None,
+) -> None:
+    """Put the study's jobs in the store and return: `roboaux worker` processes anywhere run them.
+
+    Jobs are deduped by config hash (a job another study already has is not added twice, and a
+    finished one never runs again); the store is created or migrated if needed.
+    """
+    from roboaux_lab.runner import submit_study
+
+    spec = load(name, env, seeds, budget, studies_dir, profile, set_)
+    r = submit_study(spec, _url(db), retries)
+    from roboaux_lab.db.engine import display_name
+
+    Console(highlight=False, soft_wrap=True).print(
+        f"submitted [bold]{r.study}[/] to {display_name(r.url)}: {r.jobs} jobs, {r.new} new, "
+        f"{r.present} already there; {r.runnable} to run; start workers: roboaux worker --db {r.url} "
+        f"--study '{r.study}'; watch: {_again('status', name, spec, budget)}"
+    )
+
+
+@study_app.command()
+@clean
 def status(
     name: Name,
     env: Env = None,

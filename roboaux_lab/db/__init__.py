@@ -9,13 +9,16 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from roboaux_lab.db.engine import DEFAULT_URL, ENV_VAR, init_db, resolve_url
+from roboaux_lab.db.control import StudyJobRecord
+from roboaux_lab.db.engine import DEFAULT_URL, ENV_VAR, check_url, init_db, resolve_url
 from roboaux_lab.db.errors import (
     AttemptStateError,
+    LeaseLostError,
     NotADatabaseError,
     SchemaError,
     StoreError,
     StoreNotFoundError,
+    UnreachableError,
 )
 from roboaux_lab.db.models import SCHEMA_VERSION, STATES
 from roboaux_lab.db.provenance import Provenance, collect_provenance
@@ -57,6 +60,7 @@ __all__ = [
     "AttemptStateError",
     "ClaimedJob",
     "JobRecord",
+    "LeaseLostError",
     "NotADatabaseError",
     "Provenance",
     "RunStore",
@@ -64,8 +68,11 @@ __all__ = [
     "SchemaError",
     "StoreError",
     "StoreNotFoundError",
+    "StudyJobRecord",
     "StudyRecord",
     "StudyStatus",
+    "UnreachableError",
+    "check_url",
     "collect_provenance",
     "curves",
     "episodes",

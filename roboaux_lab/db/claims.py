@@ -7,6 +7,7 @@ whole curve so far and readers only ever look at one attempt per job.
 
 from __future__ import annotations
 
+import secrets
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -40,13 +41,14 @@ def claim(s: Session, sid: int, req: ClaimRequest) -> list[ClaimedJob]:
     """Claim the first runnable job in the claim order and up to ``most(its key) - 1`` runnable
     jobs after it with its pack key."""
     latest = q.latest_attempts(s, q.study_hashes(sid))
+    stop = q.stopped(s, q.study_hashes(sid))
     order = q.study_order(s, sid) if req.order is None else q.ordered_keys(s, sid, req.order)
     claimed: list[ClaimedJob] = []
     lead_pack: str | None = None
     for h, pack_key in order:
         if lead_pack is not None and len(claimed) >= req.most(lead_pack):
             break
-        if lead_pack not in (None, pack_key) or not q.runnable(latest.get(h), req.max_retries):
+        if lead_pack not in (None, pack_key) or not q.runnable(latest.get(h), req.max_retries, h in stop):
             continue
         if req.job_filter is not None and not any(h.startswith(f) for f in req.job_filter):
             continue
@@ -55,7 +57,7 @@ def claim(s: Session, sid: int, req: ClaimRequest) -> list[ClaimedJob]:
         if s.scalar(select(Job.hash).where(Job.hash == h).with_for_update(skip_locked=True)) is None:
             continue
         now_latest = q.latest_attempts(s, [h]).get(h)
-        if not q.runnable(now_latest, req.max_retries):
+        if not q.runnable(now_latest, req.max_retries, bool(q.stopped(s, [h]))):
             continue
         claimed.append(new_attempt(s, h, now_latest, req))
         lead_pack = pack_key
@@ -65,7 +67,7 @@ def claim(s: Session, sid: int, req: ClaimRequest) -> list[ClaimedJob]:
 def new_attempt(s: Session, h: str, prev: q.Latest | None, req: ClaimRequest) -> ClaimedJob:
     prev_id = prev.attempt_id if prev else None
     resumed = q.last_epoch(s, prev_id) if prev_id is not None else None
-    now, prov = q.utcnow(), req.provenance
+    now, prov = q.db_now(s), req.provenance
     att = Attempt(
         job_hash=h,
         attempt_no=prev.attempt_no + 1 if prev else 1,
@@ -86,6 +88,7 @@ def new_attempt(s: Session, h: str, prev: q.Latest | None, req: ClaimRequest) ->
         mujoco_version=prov.mujoco_version,
         roboaux_version=prov.roboaux_version,
         command=prov.command,
+        lease_token=secrets.token_hex(16),  # 128 random bits: no two claims share one
     )
     s.add(att)
     s.flush()
@@ -103,6 +106,7 @@ def new_attempt(s: Session, h: str, prev: q.Latest | None, req: ClaimRequest) ->
         resumed,
         ckpt[0] if ckpt else None,
         ckpt[1] if ckpt else None,
+        att.lease_token,
     )
 
 

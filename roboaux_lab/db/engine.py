@@ -19,8 +19,15 @@ from sqlalchemy import URL, Connection, Engine, create_engine, event, inspect, m
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.dialects.postgresql import Insert as PGInsert
 from sqlalchemy.dialects.sqlite import Insert as SQLiteInsert
+from sqlalchemy.exc import ArgumentError
 
-from roboaux_lab.db.errors import NotADatabaseError, SchemaError, StoreError, StoreNotFoundError
+from roboaux_lab.db.errors import (
+    NotADatabaseError,
+    SchemaError,
+    StoreError,
+    StoreNotFoundError,
+    UnreachableError,
+)
 from roboaux_lab.db.models import SCHEMA_VERSION
 
 DEFAULT_URL = "sqlite:///db/roboaux.sqlite"
@@ -51,6 +58,36 @@ def resolve_url(url: str | None = None) -> str:
     return parsed.render_as_string(hide_password=False)
 
 
+BACKENDS = ("sqlite", "postgresql")
+
+
+def check_url(url: str | None) -> str:
+    """:func:`resolve_url`, refusing what the store cannot use, in one line.
+
+    Raises:
+        UnreachableError: Not a URL SQLAlchemy can parse, or a backend other than SQLite and
+            PostgreSQL (``postgres://``, ``mysql://``, ``http://``).
+    """
+    try:
+        resolved = resolve_url(url)
+        backend = make_url(resolved).get_backend_name()
+    except ArgumentError:
+        raise UnreachableError(f"{url!r} is not a database URL or path") from None
+    if backend not in BACKENDS:
+        raise UnreachableError(
+            f"{url!r}: unsupported database {backend!r}; give a SQLite path (sqlite:///FILE) "
+            "or a postgresql+psycopg://USER@HOST/DB URL"
+        )
+    return resolved
+
+
+def first_line(exc: Exception) -> str:
+    """A driver error's first line (psycopg's messages run to several)."""
+    orig = getattr(exc, "orig", None) or exc
+    text = str(orig).strip()
+    return text.splitlines()[0] if text else type(orig).__name__
+
+
 def display_name(url: str) -> str:
     """What to call the database in a message: its file path, or the URL without password."""
     path = sqlite_path(url)
@@ -79,13 +116,17 @@ def sqlite_path(url: str) -> Path | None:
     return Path(u.database).expanduser().absolute()
 
 
-def make_engine(url: str, *, readonly: bool = False, create: bool = False) -> Engine:
+def make_engine(
+    url: str, *, readonly: bool = False, create: bool = False, foreign_keys: bool = True
+) -> Engine:
     """An engine for ``url`` with the store's connection settings.
 
     Args:
         url: A resolved URL (see :func:`resolve_url`).
         readonly: SQLite: open ``mode=ro`` with deferred BEGIN; PostgreSQL: read-only sessions.
         create: SQLite: create the file if missing (only :func:`init_db` does).
+        foreign_keys: SQLite: enforce foreign keys (off only while migrating: rebuilding a table
+            in batch mode drops the old one, which would cascade into the rows that reference it).
 
     Raises:
         StoreNotFoundError: A SQLite file that does not exist, unless ``create``.
@@ -104,7 +145,7 @@ def make_engine(url: str, *, readonly: bool = False, create: bool = False) -> En
         "sqlite+pysqlite", database=f"file:{quote(path.as_posix())}", query={"mode": mode, "uri": "true"}
     )
     engine = create_engine(uri, connect_args={"timeout": BUSY_TIMEOUT_S})
-    _install_sqlite_hooks(engine, readonly=readonly)
+    _install_sqlite_hooks(engine, readonly=readonly, foreign_keys=foreign_keys)
     return engine
 
 
@@ -159,7 +200,7 @@ def _enable_wal(cur: Any) -> None:
             time.sleep(0.05)
 
 
-def _install_sqlite_hooks(engine: Engine, *, readonly: bool) -> None:
+def _install_sqlite_hooks(engine: Engine, *, readonly: bool, foreign_keys: bool = True) -> None:
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_conn: Any, _record: Any) -> None:
         dbapi_conn.isolation_level = None  # we emit BEGIN ourselves (SQLAlchemy SQLite docs)
@@ -170,7 +211,7 @@ def _install_sqlite_hooks(engine: Engine, *, readonly: bool) -> None:
         else:
             _enable_wal(cur)
             cur.execute("PRAGMA synchronous=NORMAL")  # safe in WAL: an app crash loses no commit
-            cur.execute("PRAGMA foreign_keys=ON")
+            cur.execute(f"PRAGMA foreign_keys={'ON' if foreign_keys else 'OFF'}")
         cur.close()
 
     @event.listens_for(engine, "begin")
@@ -274,7 +315,7 @@ def init_db(url: str | None = None) -> str:
     path = sqlite_path(url)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-    engine = make_engine(url, create=True)
+    engine = make_engine(url, create=True, foreign_keys=False)  # see make_engine; 0003 checks them
     try:
         with engine.begin() as conn:
             if conn.dialect.name == "postgresql":

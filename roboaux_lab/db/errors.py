@@ -21,3 +21,12 @@ class AttemptStateError(StoreError):
 
 class NotADatabaseError(StoreError):
     """The store's path holds something that is not a SQLite database (left untouched)."""
+
+
+class LeaseLostError(AttemptStateError):
+    """A fenced write (attempt id and lease token) to an attempt this worker no longer holds: it
+    was reaped (paused, partitioned, presumed dead) and the job may belong to another worker."""
+
+
+class UnreachableError(StoreError):
+    """The database server cannot be reached (or the URL names no database this code can use)."""

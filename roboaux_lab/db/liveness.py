@@ -9,7 +9,7 @@ worker or its machine before finishing an epoch cannot be reclaimed without end.
 from __future__ import annotations
 
 import datetime as dt
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import TypeVar
 
 from sqlalchemy import select, update
@@ -25,19 +25,28 @@ class StoreLiveness:
     def _tx(self, fn: Callable[[Session], T], *, readonly: bool = False) -> T:
         raise NotImplementedError  # provided by RunStore
 
-    def heartbeat(self, attempt_ids: Sequence[int]) -> list[int]:
-        """Mark these attempts alive now.
+    def heartbeat(self, attempt_ids: Sequence[int], tokens: Mapping[int, str] | None = None) -> list[int]:
+        """Mark these attempts alive now (on the database's clock).
+
+        Args:
+            attempt_ids: The attempts to stamp.
+            tokens: Their lease tokens (fenced: an attempt whose token differs is not stamped).
 
         Returns:
-            The ids that are no longer running (reaped as lost, or finished): their workers should stop.
+            The ids that are no longer running (reaped as lost, or finished) or whose lease is held
+            by another token: their workers should stop.
         """
         ids = list(attempt_ids)
 
         def fn(s: Session) -> list[int]:
             alive = Attempt.id.in_(ids) & (Attempt.state == "running")
-            s.execute(update(Attempt).where(alive).values(heartbeat_at=q.utcnow()))
-            running = set(s.scalars(select(Attempt.id).where(alive)))
-            return [i for i in ids if i not in running]
+            held = set(s.scalars(select(Attempt.id).where(alive)))
+            if tokens is not None:
+                rows = s.execute(select(Attempt.id, Attempt.lease_token).where(Attempt.id.in_(held)))
+                held = {i for i, token in rows if i not in tokens or tokens[i] == token}
+            if held:
+                s.execute(update(Attempt).where(Attempt.id.in_(held)).values(heartbeat_at=q.db_now(s)))
+            return [i for i in ids if i not in held]
 
         return self._tx(fn) if ids else []
 
@@ -59,7 +68,7 @@ class StoreLiveness:
         """
 
         def fn(s: Session) -> int:
-            now = q.utcnow()
+            now = q.db_now(s)  # heartbeats were stamped on this clock too
             running = select(
                 Attempt.id, Attempt.pid, Attempt.host, Attempt.heartbeat_at, Attempt.resumed_from_epoch
             ).where(Attempt.state == "running")
@@ -83,7 +92,8 @@ class StoreLiveness:
 
         def fn(s: Session) -> bool:
             start = s.scalar(select(Attempt.resumed_from_epoch).where(Attempt.id == attempt_id))
-            return bool(_settle_running(s, attempt_id, *_gone_outcome(s, attempt_id, start, why), q.utcnow()))
+            outcome = _gone_outcome(s, attempt_id, start, why)
+            return bool(_settle_running(s, attempt_id, *outcome, q.db_now(s)))
 
         return self._tx(fn)
 

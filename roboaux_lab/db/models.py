@@ -30,10 +30,20 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-SCHEMA_VERSION = "0002"
+SCHEMA_VERSION = "0003"
 """Alembic head revision; revisions are zero-padded integers so versions compare as numbers."""
 
-STATES = ("pending", "running", "succeeded", "failed", "diverged", "lost", "interrupted", "cancelled")
+STATES = (
+    "pending",
+    "running",
+    "succeeded",
+    "failed",
+    "diverged",
+    "lost",
+    "interrupted",
+    "cancelled",
+    "pruned",
+)
 FINISHED_STATES = frozenset(STATES) - {"pending", "running"}
 
 # Metric encoding (Optuna's TrialIntermediateValueType, plus -0.0): SQLite stores NaN as NULL and
@@ -129,6 +139,9 @@ class Job(Base):
     epochs: Mapped[int]
     config_json: Mapped[str]
     created_at: Mapped[dt.datetime]
+    stop_requested_at: Mapped[dt.datetime | None]
+    """Set by RunStore.request_stop (a sweep's pruner): the job stops at its next epoch boundary
+    and is not claimed again until RunStore.clear_stop."""
 
 
 class StudyJob(Base):
@@ -178,6 +191,8 @@ class Attempt(Base):
     mujoco_version: Mapped[str | None] = mapped_column(String(64))
     roboaux_version: Mapped[str | None] = mapped_column(String(64))
     command: Mapped[str | None]
+    lease_token: Mapped[str | None] = mapped_column(String(32))
+    """A fresh random token per claim: the runner's writes of the attempt must present it."""
 
 
 class MetricKey(Base):

@@ -14,11 +14,22 @@ from roboaux_lab.db.errors import StoreError
 from roboaux_lab.db.models import Attempt, Job, Metric, Study, StudyJob
 from roboaux_lab.db.records import AttemptError, AttemptRecord, RunningAttempt
 
-RETRYABLE = frozenset({"lost", "interrupted"})
+RETRYABLE = frozenset({"lost", "interrupted", "pruned"})
+"""Latest states a claim resumes (``pruned`` only once its job's stop request is cleared)."""
 
 
 def utcnow() -> dt.datetime:
     return dt.datetime.now(dt.UTC)
+
+
+def db_now(s: Session) -> dt.datetime:
+    """The database server's clock (PostgreSQL ``now()``), else this process's: leases (claims,
+    heartbeats, expiry) are stamped and compared on one clock whichever host the worker is on."""
+    if s.get_bind().dialect.name == "postgresql":
+        now = s.scalar(select(func.now()))
+        assert now is not None
+        return now.astimezone(dt.UTC)
+    return utcnow()
 
 
 @dataclass(frozen=True, slots=True)
@@ -31,11 +42,14 @@ class Latest:
     failed: int
 
 
-def runnable(latest: Latest | None, max_retries: int) -> bool:
-    """No attempt yet, or the latest was lost/interrupted, or failed with retries left.
+def runnable(latest: Latest | None, max_retries: int, stop: bool = False) -> bool:
+    """No stop request, and: no attempt yet, or the latest was lost/interrupted/pruned, or failed
+    with retries left.
 
     Succeeded, diverged (a result) and cancelled jobs are never rerun; running ones belong to a worker.
     """
+    if stop:
+        return False
     if latest is None:
         return True
     if latest.state in RETRYABLE:
@@ -91,6 +105,12 @@ def latest_attempts(s: Session, hashes: Select[str] | Iterable[str]) -> dict[str
         agg, and_(a.job_hash == agg.c.job_hash, a.attempt_no == agg.c.n)
     )
     return {h: Latest(i, n, st, int(f)) for h, i, n, st, f in s.execute(q)}
+
+
+def stopped(s: Session, hashes: Select[str] | Iterable[str]) -> set[str]:
+    """The jobs among ``hashes`` with a stop request."""
+    among = hashes if isinstance(hashes, Select) else list(hashes)
+    return set(s.scalars(select(Job.hash).where(Job.hash.in_(among), Job.stop_requested_at.is_not(None))))
 
 
 def job_states(s: Session, sid: int) -> dict[str, str]:
@@ -169,6 +189,7 @@ def attempt_record(a: Attempt) -> AttemptRecord:
         a.mujoco_version,
         a.roboaux_version,
         a.command,
+        a.lease_token,
     )
 
 

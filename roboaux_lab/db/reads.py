@@ -131,7 +131,7 @@ class StoreReads:
                 study,
                 len(states),
                 _counts(states),
-                q.running_attempts(s, sid, q.utcnow()),
+                q.running_attempts(s, sid, q.db_now(s)),
                 q.last_error(s, sid),
             )
 

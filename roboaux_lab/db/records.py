@@ -25,6 +25,8 @@ class ClaimedJob:
     checkpoint_path: str | None
     """The newest checkpoint artifact of this job's lineage with epoch <= resumed_from_epoch."""
     checkpoint_epoch: int | None
+    lease_token: str | None = None
+    """This claim's lease: the runner passes it to every write of the attempt (``token=``)."""
 
     def config(self) -> RunConfig:
         """The job's :class:`RunConfig`, rebuilt from its canonical JSON."""
@@ -78,6 +80,7 @@ class AttemptRecord:
     mujoco_version: str | None
     roboaux_version: str | None
     command: str | None
+    lease_token: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,6 +107,7 @@ class RunningAttempt:
     pid: int | None
     started_at: dt.datetime | None
     heartbeat_age_s: float | None
+    """Seconds since its last heartbeat, on the database's clock."""
     last_epoch: int | None
     epochs: int
     """The job's planned epochs (config loop.epochs)."""

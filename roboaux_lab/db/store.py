@@ -30,8 +30,16 @@ from sqlalchemy.orm import Session
 from roboaux_lab.config import RunConfig, pack_key
 from roboaux_lab.db import queries as q
 from roboaux_lab.db.claims import ClaimRequest, claim
-from roboaux_lab.db.engine import check_schema, display_name, make_engine, resolve_url, upsert_insert
-from roboaux_lab.db.errors import AttemptStateError, StoreError
+from roboaux_lab.db.control import StoreControl
+from roboaux_lab.db.engine import (
+    check_schema,
+    display_name,
+    first_line,
+    make_engine,
+    resolve_url,
+    upsert_insert,
+)
+from roboaux_lab.db.errors import AttemptStateError, LeaseLostError, StoreError, UnreachableError
 from roboaux_lab.db.liveness import StoreLiveness
 from roboaux_lab.db.models import Attempt, Episode, Job, Metric, Study, StudyJob
 from roboaux_lab.db.provenance import Provenance, collect_provenance
@@ -55,7 +63,7 @@ def _retryable(exc: OperationalError) -> bool:
     return code in _RETRY_SQLSTATES
 
 
-class RunStore(StoreWrites, StoreLiveness, StoreReads):
+class RunStore(StoreWrites, StoreLiveness, StoreReads, StoreControl):
     """Read and write the run store at one database URL.
 
     Cheap to create; engines open lazily, per process. Picklable, so it can be handed to spawned
@@ -113,11 +121,22 @@ class RunStore(StoreWrites, StoreLiveness, StoreReads):
             try:
                 with engine.connect() as conn:
                     check_schema(conn, self._where)
+            except OperationalError as exc:  # a server that is down, a wrong host or password
+                engine.dispose()
+                raise UnreachableError(f"cannot reach {self._where}: {first_line(exc)}") from None
             except BaseException:
                 engine.dispose()
                 raise
             self._engines[readonly] = engine
         return engine
+
+    def check(self) -> None:
+        """Open the database now: raise the one-line error a worker must stop on before it claims.
+
+        Raises:
+            StoreNotFoundError, UnreachableError, SchemaError, NotADatabaseError.
+        """
+        self._engine(readonly=False)
 
     def _tx(self, fn: Callable[[Session], T], *, readonly: bool = False) -> T:
         """Run ``fn`` in one transaction (BEGIN IMMEDIATE for writes on SQLite), retrying lock errors."""
@@ -132,11 +151,19 @@ class RunStore(StoreWrites, StoreLiveness, StoreReads):
                 time.sleep(random.uniform(0.05, 0.2) * 2**attempt)
         raise AssertionError("unreachable")  # pragma: no cover
 
-    def _running(self, s: Session, attempt_id: int) -> Attempt:
+    def _running(self, s: Session, attempt_id: int, token: str | None = None) -> Attempt:
         # FOR UPDATE (PostgreSQL) so a concurrent reaper cannot flip the state under this write.
         att = s.scalars(select(Attempt).where(Attempt.id == attempt_id).with_for_update()).one_or_none()
         if att is None:
             raise StoreError(f"no attempt {attempt_id} in {self._where}")
+        if token is not None and (att.state != "running" or att.lease_token != token):
+            why = f"it is {att.state}" + (f" ({att.error})" if att.error else "")
+            if att.state == "running":
+                why = "another claim holds it"
+            raise LeaseLostError(
+                f"lease lost on attempt {attempt_id} of job {att.job_hash[:16]}: {why}; "
+                "another worker may own the job now, so this one writes nothing more"
+            )
         if att.state != "running":
             raise AttemptStateError(f"attempt {attempt_id} is {att.state}, not running: no more writes")
         return att
@@ -295,7 +322,7 @@ class RunStore(StoreWrites, StoreLiveness, StoreReads):
         )
         return self._tx(lambda s: claim(s, q.study_id(s, study, self._where), req))
 
-    def set_resumed_from(self, attempt_id: int, epoch: int | None) -> None:
+    def set_resumed_from(self, attempt_id: int, epoch: int | None, *, token: str | None = None) -> None:
         """Say the attempt really resumed after ``epoch`` (a checkpoint), or from scratch (None).
 
         Drops the copied-forward metrics and episodes after ``epoch``; call it before logging any
@@ -303,7 +330,7 @@ class RunStore(StoreWrites, StoreLiveness, StoreReads):
         """
 
         def fn(s: Session) -> None:
-            att = self._running(s, attempt_id)
+            att = self._running(s, attempt_id, token)
             if epoch is not None and (att.resumed_from_epoch is None or epoch > att.resumed_from_epoch):
                 raise ValueError(
                     f"attempt {attempt_id} has epochs up to {att.resumed_from_epoch}, not {epoch}"

@@ -2,7 +2,10 @@
 metrics, raw episodes, artifacts, and the end of an attempt.
 
 Every write checks, under a row lock, that its attempt is still running: a worker whose attempt
-was reaped learns it here (:class:`AttemptStateError`) instead of racing its replacement.
+was reaped learns it here (:class:`AttemptStateError`) instead of racing its replacement. Given
+``token`` (the claim's lease token, as the runner always gives it) the write is fenced by
+(attempt id, token) and a lost lease raises :class:`LeaseLostError`; without it (tools settling
+an attempt, tests) only the state is checked.
 """
 
 from __future__ import annotations
@@ -50,22 +53,24 @@ class StoreWrites:
     def _tx(self, fn: Callable[[Session], T], *, readonly: bool = False) -> T:
         raise NotImplementedError  # provided by RunStore
 
-    def _running(self, s: Session, attempt_id: int) -> Attempt:
+    def _running(self, s: Session, attempt_id: int, token: str | None = None) -> Attempt:
         raise NotImplementedError  # provided by RunStore
 
-    def log_epoch(self, attempt_id: int, epoch: int, metrics: Mapping[str, float]) -> None:
+    def log_epoch(
+        self, attempt_id: int, epoch: int, metrics: Mapping[str, float], *, token: str | None = None
+    ) -> None:
         """Store all metrics of one epoch in one transaction; a replayed epoch overwrites.
 
         Values may be NaN or +-inf (stored exactly). Also counts as a heartbeat.
 
         Raises:
-            AttemptStateError: The attempt is not running.
+            AttemptStateError: The attempt is not running (LeaseLostError: fenced by ``token``).
         """
         epoch = _check_epoch(epoch)
         encoded = {_check_key(k): encode_float(v) for k, v in metrics.items()}
 
         def fn(s: Session) -> dict[str, int]:
-            self._running(s, attempt_id).heartbeat_at = q.utcnow()
+            self._running(s, attempt_id, token).heartbeat_at = q.db_now(s)
             ids = self._metric_key_ids(s, list(encoded))
             if encoded:
                 ins = upsert_insert(s.connection(), Metric.__table__)
@@ -98,7 +103,14 @@ class StoreWrites:
         return ids
 
     def log_episodes(
-        self, attempt_id: int, epoch: int, kind: str, returns: Sequence[float], lengths: Sequence[int]
+        self,
+        attempt_id: int,
+        epoch: int,
+        kind: str,
+        returns: Sequence[float],
+        lengths: Sequence[int],
+        *,
+        token: str | None = None,
     ) -> None:
         """Store the raw episodes of ``kind`` (e.g. "eval") finished during ``epoch``; replaces a replay's."""
         epoch = _check_epoch(epoch)
@@ -120,7 +132,7 @@ class StoreWrites:
             )
 
         def fn(s: Session) -> None:
-            self._running(s, attempt_id)
+            self._running(s, attempt_id, token)
             s.execute(
                 delete(Episode).where(
                     Episode.attempt_id == attempt_id, Episode.epoch == epoch, Episode.kind == kind
@@ -132,9 +144,18 @@ class StoreWrites:
         self._tx(fn)
 
     def add_artifact(
-        self, attempt_id: int, kind: str, path: str | os.PathLike[str], epoch: int | None = None
+        self,
+        attempt_id: int,
+        kind: str,
+        path: str | os.PathLike[str],
+        epoch: int | None = None,
+        *,
+        token: str | None = None,
     ) -> ArtifactRecord:
         """Record a file (e.g. kind "checkpoint") with its size and SHA-256 (hashed before the transaction).
+
+        The path is stored absolute: on shared storage a resuming worker finds the job's folder
+        there, whatever its own runs folder is.
 
         Raises:
             FileNotFoundError: ``path`` does not exist.
@@ -143,7 +164,7 @@ class StoreWrites:
         size, digest = file.stat().st_size, _sha256(file)
 
         def fn(s: Session) -> ArtifactRecord:
-            self._running(s, attempt_id)
+            self._running(s, attempt_id, token)
             art = Artifact(
                 attempt_id=attempt_id,
                 kind=kind,
@@ -151,7 +172,7 @@ class StoreWrites:
                 epoch=epoch,
                 size_bytes=size,
                 sha256=digest,
-                created_at=q.utcnow(),
+                created_at=q.db_now(s),
             )
             s.add(art)
             s.flush()
@@ -160,9 +181,16 @@ class StoreWrites:
         return self._tx(fn)
 
     def finish_attempt(
-        self, attempt_id: int, state: str, error: str | None = None, traceback: str | None = None
+        self,
+        attempt_id: int,
+        state: str,
+        error: str | None = None,
+        traceback: str | None = None,
+        *,
+        token: str | None = None,
     ) -> None:
-        """End a running attempt in ``state`` (succeeded, failed, diverged, lost, interrupted, cancelled).
+        """End a running attempt in ``state`` (succeeded, failed, diverged, lost, interrupted,
+        cancelled, pruned).
 
         Raises:
             ValueError: ``state`` is not a finished state.
@@ -172,8 +200,8 @@ class StoreWrites:
             raise ValueError(f"not a finished state: {state!r}; valid: {', '.join(sorted(FINISHED_STATES))}")
 
         def fn(s: Session) -> None:
-            att = self._running(s, attempt_id)
-            now = q.utcnow()
+            att = self._running(s, attempt_id, token)
+            now = q.db_now(s)
             att.state, att.ended_at, att.heartbeat_at = state, now, now
             att.error, att.traceback = error, traceback
 

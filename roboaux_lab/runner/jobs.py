@@ -16,7 +16,18 @@ from roboaux_lab.db.queries import Latest, runnable
 from roboaux_lab.studies.expand import JobSpec
 from roboaux_lab.studies.packs import key_packs
 
-PLAN_COLUMNS = ("new", "done", "diverged", "running", "resume", "retry", "failed", "cancelled")
+PLAN_COLUMNS = (
+    "new",
+    "done",
+    "diverged",
+    "running",
+    "resume",
+    "retry",
+    "failed",
+    "cancelled",
+    "pruned",
+    "stopped",
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -25,6 +36,8 @@ class JobView:
     state: str
     """The latest attempt's state, or "pending" if the job was never tried."""
     attempts: tuple[AttemptRecord, ...]
+    stop_requested: bool = False
+    """Its stop was requested in the store (a sweep pruned it): never claimed until cleared."""
 
     @property
     def latest(self) -> AttemptRecord | None:
@@ -38,11 +51,17 @@ class JobView:
         """Whether a claim would take it (the store's own rule)."""
         latest = self.latest
         if latest is None:
-            return True
-        return runnable(Latest(latest.id, latest.attempt_no, latest.state, self.failures), max_retries)
+            return not self.stop_requested
+        now = Latest(latest.id, latest.attempt_no, latest.state, self.failures)
+        return runnable(now, max_retries, self.stop_requested)
 
     def plan_state(self, max_retries: int) -> str:
-        """new, done, diverged, running, resume (lost/interrupted), retry, failed or cancelled."""
+        """new, done, diverged, running, resume (lost/interrupted), retry, failed, cancelled,
+        pruned (stopped at a stop request, kept) or stopped (a stop request before it ended)."""
+        if self.stop_requested and self.state not in ("running", "pruned", "succeeded", "diverged"):
+            return "stopped"
+        if self.state == "pruned" and not self.stop_requested:
+            return "resume"
         if self.state == "failed":
             return "retry" if self.runnable(max_retries) else "failed"
         return {"pending": "new", "succeeded": "done", "lost": "resume", "interrupted": "resume"}.get(
@@ -55,10 +74,11 @@ def job_views(store: RunStore | None, jobs: Sequence[JobSpec]) -> list[JobView]:
     if store is None:
         return [JobView(j, "pending", ()) for j in jobs]
     try:
+        stop = store.stop_requests([j.hash for j in jobs])
         out = []
         for j in jobs:
             atts = tuple(store.attempts(j.hash))
-            out.append(JobView(j, atts[-1].state if atts else "pending", atts))
+            out.append(JobView(j, atts[-1].state if atts else "pending", atts, j.hash in stop))
         return out
     except StoreNotFoundError:
         return [JobView(j, "pending", ()) for j in jobs]

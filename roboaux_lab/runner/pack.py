@@ -24,17 +24,26 @@ import math
 import os
 import shutil
 import sys
-import threading
+import time
 import traceback
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from roboaux_lab.db import AttemptStateError, ClaimedJob, RunStore
+from roboaux_lab.runner.beat import Heartbeat
 from roboaux_lab.runner.prune import prune_replay
-from roboaux_lab.runner.worker import Ended, EpochDone, Started, Terminated, WorkerTask, ignore_stop_signals
+from roboaux_lab.runner.reach import job_folder
+from roboaux_lab.runner.worker import (
+    Ended,
+    EpochDone,
+    Started,
+    StopFlag,
+    Terminated,
+    WorkerTask,
+    ignore_stop_signals,
+)
 from roboaux_lab.train import checkpoint as ckpt
-from roboaux_lab.train.job_dir import job_dir
 from roboaux_lab.train.loop import PackTrainer
 from roboaux_lab.train.sink import MemberState
 
@@ -52,49 +61,22 @@ class JobLog:
             fh.write(f"{stamp} {line}\n")
 
 
-class Heartbeat:
-    """A daemon thread stamping the running attempts every ``interval`` seconds."""
-
-    def __init__(
-        self,
-        store: RunStore,
-        ids: Callable[[], list[int]],
-        interval: float,
-        on_gone: Callable[[list[int]], None],
-    ) -> None:
-        self.store, self.ids, self.interval, self.on_gone = store, ids, interval, on_gone
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, name="heartbeat", daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-
-    def _loop(self) -> None:
-        while not self._stop.wait(self.interval):
-            ids = self.ids()
-            try:
-                gone = self.store.heartbeat(ids) if ids else []
-            except Exception:  # a busy database: the next beat tries again
-                continue
-            if gone:
-                self.on_gone(gone)
-
-
 class PackRun:
     def __init__(self, task: WorkerTask, store: RunStore, claimed: Sequence[ClaimedJob], queue: Any) -> None:
         self.task, self.store, self.claimed, self.queue = task, store, list(claimed), queue
         self.cfgs = [c.config() for c in self.claimed]
         runs_dir = Path(task.runs_dir)
-        self.dirs = [job_dir(runs_dir, cfg) for cfg in self.cfgs]
+        self.dirs = [job_folder(runs_dir, c, cfg) for c, cfg in zip(self.claimed, self.cfgs, strict=True)]
         self.logs = [JobLog(d / "log.txt") for d in self.dirs]
         self.open: dict[int, int] = {c.attempt_id: i for i, c in enumerate(self.claimed)}
         """attempt id -> member index, for attempts not yet ended."""
         self.stop_requested = False
-        self.heartbeat = Heartbeat(store, lambda: list(self.open), task.heartbeat_s, self._gone)
+        """The store says another worker took over (a lost lease): stop at the epoch boundary."""
+        self.stop_reason: str | None = None
+        self.pruned: set[int] = set()
+        """Members whose job's stop was requested in the store (they end ``pruned``)."""
+        self.tokens = {c.attempt_id: c.lease_token for c in self.claimed if c.lease_token}
+        self.heartbeat = Heartbeat(store, lambda: list(self.open), task.heartbeat_s, self._gone, self.tokens)
 
     # --- the whole run ------------------------------------------------------------------------
 
@@ -109,6 +91,10 @@ class PackRun:
                         f"job {c.job_hash[:16]}: its stored config does not rebuild to its hash"
                     )
             for epoch, members in self._groups():
+                if self._stop_now():  # asked to stop before this group started: it waits, untouched
+                    for i in members:
+                        self.finish(i, *self._stopped_as(i))
+                    continue
                 self._train(members, epoch)
         except (KeyboardInterrupt, Terminated) as e:
             ignore_stop_signals()
@@ -143,7 +129,7 @@ class PackRun:
             epoch = self._resume_epoch(i)
             if epoch is None:
                 self._wipe(i)
-            self.store.set_resumed_from(c.attempt_id, epoch)
+            self.store.set_resumed_from(c.attempt_id, epoch, token=c.lease_token)
             groups.setdefault(epoch, []).append(i)
         return sorted(groups.items(), key=lambda kv: -1 if kv[0] is None else kv[0], reverse=True)
 
@@ -185,22 +171,55 @@ class PackRun:
             for i in members:
                 self.logs[i].write(f"cannot resume ({e}); starting over")
                 self._wipe(i)
-                self.store.set_resumed_from(self.claimed[i].attempt_id, None)
+                c = self.claimed[i]
+                self.store.set_resumed_from(c.attempt_id, None, token=c.lease_token)
             trainer = PackTrainer(cfgs, sink, dirs)
         # which gradient path computed each step: the paths agree to rounding, not bit for bit
         for m, i in enumerate(members):
             ops = trainer.gradients_of(m)
             c = self.claimed[i]
             how = f"resumes after epoch {trainer.epoch}" if trainer.epoch else "starts from scratch"
+            worker = self.task.label or f"w{self.task.slot}"
             self.logs[i].write(
-                f"attempt {c.attempt_no} (attempt id {c.attempt_id}, worker w{self.task.slot}, "
+                f"attempt {c.attempt_no} (attempt id {c.attempt_id}, worker {worker}, "
                 f"pid {os.getpid()}) {how}; pack of {len(members)}; {ops}"
             )
             self.send(Started(c.attempt_id, trainer.epoch))
-        result = trainer.run(should_stop=lambda: self.stop_requested)
+        result = trainer.run(should_stop=lambda: self._should_stop(members))
         for m, state in enumerate(result.states):
             if state == "interrupted" and self.claimed[members[m]].attempt_id in self.open:
-                self.finish(members[m], "interrupted", "stopped: another worker took over a pack member")
+                self.finish(members[m], *self._stopped_as(members[m], trainer.epoch))
+
+    # --- stopping at an epoch boundary --------------------------------------------------------
+
+    def _stop_now(self) -> bool:
+        """A stop that holds for the whole process: a lost lease, SIGTERM, --stop-after."""
+        if self.stop_requested:
+            self.stop_reason = self.stop_reason or "stopped: another worker took over a pack member"
+        elif StopFlag.requested:
+            self.stop_reason = "interrupted by SIGTERM at an epoch boundary; resumes from its checkpoint"
+        elif self.task.stop_at is not None and time.time() >= self.task.stop_at:
+            self.stop_reason = "interrupted: --stop-after reached; resumes from its checkpoint"
+        return self.stop_reason is not None
+
+    def _should_stop(self, members: list[int]) -> bool:
+        """After each epoch: stop for the whole process, or for jobs whose stop was requested in
+        the store (their members end pruned; their pack mates interrupted, to resume without them)."""
+        if self._stop_now():
+            return True
+        hashes = {self.claimed[i].job_hash: i for i in members if self.claimed[i].attempt_id in self.open}
+        asked = self.store.stop_requests(list(hashes)) if hashes else set()
+        self.pruned.update(hashes[h] for h in asked)
+        return bool(asked)
+
+    def _stopped_as(self, i: int, epoch: int | None = None) -> tuple[str, str]:
+        """(state, reason) of a member stopped before its last epoch."""
+        if i in self.pruned:
+            after = f" after epoch {epoch}" if epoch else ""
+            return "pruned", f"pruned: its stop was requested; stopped{after} (resumable once cleared)"
+        if self.stop_reason is not None:
+            return "interrupted", self.stop_reason
+        return "interrupted", "interrupted: a pack mate was pruned; resumes from its checkpoint"
 
     # --- recording ----------------------------------------------------------------------------
 
@@ -214,7 +233,7 @@ class PackRun:
         c = self.claimed[i]
         self.open.pop(c.attempt_id, None)
         try:
-            self.store.finish_attempt(c.attempt_id, state, error=error, traceback=tb)
+            self.store.finish_attempt(c.attempt_id, state, error=error, traceback=tb, token=c.lease_token)
         except AttemptStateError:
             self.logs[i].write(f"attempt {c.attempt_no} had already ended; not marked {state}")
             return
@@ -244,13 +263,14 @@ class StoreSink:
     def __init__(self, run: PackRun, members: list[int]) -> None:
         self.run, self.members = run, members
 
-    def _attempt(self, member: int) -> tuple[int, int]:
+    def _attempt(self, member: int) -> tuple[int, int, str | None]:
         i = self.members[member]
-        return i, self.run.claimed[i].attempt_id
+        c = self.run.claimed[i]
+        return i, c.attempt_id, c.lease_token
 
     def log_epoch(self, member: int, epoch: int, metrics: Mapping[str, float]) -> None:
-        i, att = self._attempt(member)
-        self.run.store.log_epoch(att, epoch, metrics)
+        i, att, token = self._attempt(member)
+        self.run.store.log_epoch(att, epoch, metrics, token=token)
         ret = float(metrics.get("rollout/return_history", math.nan))
         sps = float(metrics.get("perf/env_steps_per_s", math.nan))
         total = self.run.cfgs[i].loop.epochs
@@ -260,10 +280,12 @@ class StoreSink:
     def log_episodes(
         self, member: int, epoch: int, kind: str, returns: Sequence[float], lengths: Sequence[int]
     ) -> None:
-        self.run.store.log_episodes(self._attempt(member)[1], epoch, kind, returns, lengths)
+        _, att, token = self._attempt(member)
+        self.run.store.log_episodes(att, epoch, kind, returns, lengths, token=token)
 
     def member_ended(self, member: int, state: MemberState, epoch: int, reason: str | None) -> None:
         self.run.finish(self.members[member], state, reason)
 
     def checkpointed(self, member: int, epoch: int, path: Path) -> None:
-        self.run.store.add_artifact(self._attempt(member)[1], "checkpoint", path, epoch)
+        _, att, token = self._attempt(member)
+        self.run.store.add_artifact(att, "checkpoint", path, epoch, token=token)

@@ -23,7 +23,6 @@ such pid, a zombie nobody reaped, or a pid reused by a newer process).
 from __future__ import annotations
 
 import contextlib
-import datetime as dt
 import multiprocessing as mp
 import os
 import queue as queue_mod
@@ -37,11 +36,12 @@ from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import Any
 
-from roboaux_lab.db import AttemptStateError, RunStore
+from roboaux_lab.db import RunStore
 from roboaux_lab.runner.errors import RunnerError
 from roboaux_lab.runner.jobs import job_views, runnable_packs
 from roboaux_lab.runner.options import RunEvents, RunOptions
-from roboaux_lab.runner.worker import Claimed, Ended, EpochDone, Started, WorkerTask, worker_main
+from roboaux_lab.runner.settle import describe_exit, process_gone, settle_exit
+from roboaux_lab.runner.worker import Claimed, Ended, EpochDone, Released, Started, WorkerTask, worker_main
 from roboaux_lab.studies.expand import JobSpec
 
 EARLY_DEATHS = 3
@@ -86,6 +86,8 @@ class Coordinator:
         self.stopping = False
         self.early_deaths = 0
         self.next_reap = 0.0
+        self.released: set[str] = set()
+        """Jobs whose recorded checkpoint a worker could not reach: not claimed again in this run."""
 
     # --- the loop -----------------------------------------------------------------------------
 
@@ -115,7 +117,8 @@ class Coordinator:
 
     def _refresh(self) -> None:
         views = job_views(self.store, self.jobs)
-        self.runnable = runnable_packs(views, self.sizes, self.opts.max_retries)
+        claimable = [v for v in views if v.job.hash not in self.released]
+        self.runnable = runnable_packs(claimable, self.sizes, self.opts.max_retries)
         self.dirty = False
         self.events.study_progress(views)
 
@@ -156,8 +159,8 @@ class Coordinator:
                 url=self.store.url,
                 runs_dir=self.runs_dir,
                 pack_max=self.sizes,
-                job_filter=tuple(self.by_hash),
-                claim_order=self.order,
+                job_filter=tuple(h for h in self.by_hash if h not in self.released),
+                claim_order=tuple(h for h in self.order if h not in self.released),
                 max_retries=self.opts.max_retries,
                 heartbeat_s=self.opts.heartbeat_s,
                 prune=self.opts.prune,
@@ -196,6 +199,12 @@ class Coordinator:
             job = self.attempt_jobs.get(msg.attempt_id)
             if job is not None:
                 self.events.job_started(msg.attempt_id, job, msg.epoch)
+        elif isinstance(msg, Released):
+            self.released.add(msg.job_hash)
+            job = self.attempt_jobs.get(msg.attempt_id)
+            if job is not None:
+                self.events.job_ended(msg.attempt_id, job, "interrupted", f"released: {msg.why}")
+            self.dirty = True
         elif isinstance(msg, EpochDone):
             self.events.job_epoch(msg.attempt_id, msg.epoch, msg.ret, msg.sps)
         elif isinstance(msg, Ended):
@@ -235,26 +244,10 @@ class Coordinator:
             self._settle_attempt(attempt_id, job, code)
 
     def _settle_attempt(self, attempt_id: int, job: JobSpec, code: int) -> None:
-        record = self.store.get_attempt(attempt_id)
-        if record is None or record.state != "running":
+        settled = settle_exit(self.store, attempt_id, code, self.stopping)
+        if settled is None:
             return
-        last = self.store.last_epoch(attempt_id)
-        start = record.resumed_from_epoch or 0
-        how = describe_exit(code)
-        if self.stopping:
-            state, error = "interrupted", f"interrupted: the worker process {how}"
-        elif last is not None and last > start:
-            state, error = (
-                "lost",
-                f"lost: the worker process {how} after epoch {last}; resumes from its checkpoint",
-            )
-        else:
-            hint = " (out of memory?)" if code == -signal.SIGKILL else ""
-            state, error = "failed", f"the worker process {how}{hint} before finishing an epoch"
-        try:
-            self.store.finish_attempt(attempt_id, state, error=error)
-        except AttemptStateError:
-            return
+        state, error = settled
         if state != "interrupted":
             self.idle = False
         self.events.job_ended(attempt_id, job, state, error)
@@ -287,30 +280,5 @@ class Coordinator:
         self._collect_exits()
 
 
-def process_gone(pid: int, started_at: dt.datetime | None) -> bool:
-    """Whether the process that claimed an attempt at ``started_at`` has ended (zombies count as ended)."""
-    import psutil
-
-    try:
-        proc = psutil.Process(pid)
-        if proc.status() == psutil.STATUS_ZOMBIE:
-            return True
-        return started_at is not None and proc.create_time() > started_at.timestamp() + 1.0
-    except psutil.NoSuchProcess:
-        return True
-    except psutil.AccessDenied:
-        return False
-
-
 def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
-
-
-def describe_exit(code: int) -> str:
-    """ "was killed by SIGKILL", "exited with code 1"."""
-    if code < 0:
-        try:
-            return f"was killed by {signal.Signals(-code).name}"
-        except ValueError:
-            return f"was killed by signal {-code}"
-    return f"exited with code {code}"

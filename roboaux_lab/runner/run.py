@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from types import FrameType
 
-from roboaux_lab.db import RunStore, init_db
+from roboaux_lab.db import RunStore, check_url, init_db
 from roboaux_lab.runner.errors import RunnerError
 from roboaux_lab.runner.jobs import JobView, job_views
 from roboaux_lab.runner.memory import env_dims, pack_sizes
@@ -34,6 +34,39 @@ class RunResult:
     """Every job of the run, as it stands at the end."""
     sizes: dict[str, int]
     """The most members per pack, by pack key."""
+
+
+@dataclass(frozen=True, slots=True)
+class SubmitResult:
+    study: str
+    """The study's name in the store."""
+    url: str
+    jobs: int
+    new: int
+    """Jobs the store did not have before."""
+    present: int
+    """Jobs it already had (this study's, or another's that asks for the same config)."""
+    runnable: int
+    """Jobs a worker would claim now."""
+
+
+def submit_study(spec: StudySpec, url: str, max_retries: int = 2) -> SubmitResult:
+    """``study submit``: check the envs, create or migrate the store, record the study's jobs
+    (deduped by config hash) and return; workers anywhere then pull them (``roboaux worker``).
+
+    Raises:
+        EnvError: An env the trainer cannot drive. StoreError: a store that cannot be used.
+    """
+    for env_id in spec.envs:
+        env_dims(env_id)
+    url = check_url(url)
+    init_store(url)
+    with RunStore(url) as store:
+        hashes = list(dict.fromkeys(j.hash for j in expand(spec)))
+        known = store.known_jobs(hashes)
+        prepare_study(store, spec)
+        runnable = len(store.runnable_jobs(spec.store_name, max_retries))
+    return SubmitResult(spec.store_name, url, len(hashes), len(hashes) - len(known), len(known), runnable)
 
 
 def prepare_study(store: RunStore, spec: StudySpec) -> list[JobSpec]:
@@ -83,7 +116,7 @@ def check_run(spec: StudySpec, url: str, options: RunOptions) -> None:
         raise RunnerError(f"--pack must be at least 1, got {options.pack}")
     for env_id in spec.envs:  # an env the trainer cannot drive (not a Box) fails here, not in a worker
         env_dims(env_id)
-    init_store(url)
+    init_store(check_url(url))
 
 
 def init_store(url: str, tries: int = 6) -> None:

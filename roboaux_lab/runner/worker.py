@@ -44,6 +44,16 @@ class WorkerTask:
     """Send the process's stdout and stderr (C level too) to the lead job's log.txt."""
     claim_order: tuple[str, ...] = ()
     """Job hashes in the order to claim them (studies/packs.py); empty: the study's order."""
+    label: str | None = None
+    """The worker's name in the store (default ``w<slot>``)."""
+    host: str | None = None
+    """The host name recorded on its attempts (default this machine's)."""
+    stop_at: float | None = None
+    """Wall-clock time (``time.time()``) after which it stops at the next epoch boundary."""
+    graceful_term: bool = False
+    """SIGTERM (or SIGUSR1) stops at the next epoch boundary instead of at once (``roboaux worker``)."""
+    die_with_parent: bool = False
+    """Linux: SIGTERM this process when its parent dies, so no orphan keeps a lease alive."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -78,12 +88,46 @@ class Ended:
     error: str | None
 
 
+@dataclass(frozen=True, slots=True)
+class Released:
+    """A claimed job given back untouched: its recorded checkpoint is out of this worker's reach."""
+
+    attempt_id: int
+    job_hash: str
+    why: str
+
+
 class Terminated(BaseException):
     """SIGTERM arrived: stop like Ctrl-C (the attempts end as interrupted)."""
 
 
 def _raise_terminated(signum: int, frame: FrameType | None) -> None:
     raise Terminated()
+
+
+class StopFlag:
+    """Set by SIGTERM/SIGUSR1 in a graceful worker: the pack stops at its next epoch boundary.
+    A second SIGTERM stops at once."""
+
+    requested = False
+
+    @classmethod
+    def handle(cls, signum: int, frame: FrameType | None) -> None:
+        if signum == signal.SIGTERM and cls.requested:
+            raise Terminated()
+        cls.requested = True
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """PR_SET_PDEATHSIG: the kernel sends SIGTERM when the parent dies (Linux; elsewhere a no-op)."""
+    import ctypes
+    import ctypes.util
+
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent_pid:  # it died before the call above took effect
+        StopFlag.requested = True
 
 
 def ignore_stop_signals() -> None:
@@ -102,7 +146,13 @@ def worker_main(task: WorkerTask, queue: Any) -> None:
     for var in THREAD_VARS:
         os.environ[var] = "1"
     with contextlib.suppress(ValueError):  # not the main thread (in-process tests)
-        signal.signal(signal.SIGTERM, _raise_terminated)
+        if task.graceful_term:
+            signal.signal(signal.SIGTERM, StopFlag.handle)
+            signal.signal(signal.SIGUSR1, StopFlag.handle)
+        else:
+            signal.signal(signal.SIGTERM, _raise_terminated)
+    if task.die_with_parent:
+        _die_with_parent(task.parent_pid)
     try:
         _claim_and_train(task, queue)
     except (KeyboardInterrupt, Terminated):
@@ -121,20 +171,22 @@ def _claim_and_train(task: WorkerTask, queue: Any) -> None:
 
     from roboaux_lab.db import RunStore
     from roboaux_lab.runner.pack import PackRun
+    from roboaux_lab.runner.reach import release_unreachable
 
     store = RunStore(task.url)
     try:
         claimed = store.claim_next(
             task.study,
-            f"w{task.slot}",
+            task.label or f"w{task.slot}",
             os.getpid(),
-            socket.gethostname(),
+            task.host or socket.gethostname(),
             pack_max=task.pack_max,
             job_filter=list(task.job_filter) or None,
             max_retries=task.max_retries,
             order=list(task.claim_order) or None,
         )
         queue.put(Claimed(task.slot, os.getpid(), tuple((c.attempt_id, c.job_hash) for c in claimed)))
+        claimed = release_unreachable(store, claimed, queue)
         if claimed:
             PackRun(task, store, claimed, queue).run()
     finally:
