@@ -153,3 +153,42 @@ def test_readers_cannot_write(sqlite_url: str) -> None:
     with engine.connect() as conn, pytest.raises(Exception, match=r"readonly|read-only|attempt to write"):
         conn.exec_driver_sql("INSERT INTO metric_keys (name) VALUES ('x')")
     engine.dispose()
+
+
+def test_a_0002_store_is_migrated_to_leases_without_losing_a_row(fresh_url: str) -> None:
+    """0003 rebuilds ``attempts`` on SQLite (a new CHECK): metrics, episodes and artifacts that
+    reference it must survive (foreign keys off while migrating), and ``pruned`` is then allowed."""
+    url = resolve_url(fresh_url)
+    engine = make_engine(url, create=True)
+    with engine.begin() as conn:
+        command.upgrade(alembic_config(conn), "0002")
+        conn.exec_driver_sql(
+            "INSERT INTO jobs VALUES ('h1', 'p1', 'Hopper-v5', 3, 'full', 'thesis', 500, '{}', "
+            "'2026-01-01 00:00:00')"
+        )
+        conn.exec_driver_sql(
+            "INSERT INTO attempts (job_hash, attempt_no, state, created_at) "
+            "VALUES ('h1', 1, 'interrupted', '2026-01-01 00:00:00')"
+        )
+        conn.exec_driver_sql("INSERT INTO metric_keys (name) VALUES ('k')")
+        last = "SELECT max(id) FROM {}"
+        a, k = (conn.exec_driver_sql(last.format(t)).scalar() for t in ("attempts", "metric_keys"))
+        conn.exec_driver_sql(f"INSERT INTO metrics VALUES ({a}, 1, {k}, 0.5, 0), ({a}, 2, {k}, 0.25, 0)")
+        conn.exec_driver_sql(f"INSERT INTO episodes VALUES ({a}, 2, 'eval', 0, 3.5, 0, 10)")
+        conn.exec_driver_sql(
+            "INSERT INTO artifacts (attempt_id, kind, path, epoch, size_bytes, sha256, created_at) "
+            f"VALUES ({a}, 'checkpoint', '/x/ckpt.pt', 2, 1, 'aa', '2026-01-01 00:00:00')"
+        )
+    engine.dispose()
+    init_db(url)
+    with RunStore(url) as store:
+        assert store.epoch_metrics(a) == {1: {"k": 0.5}, 2: {"k": 0.25}}
+        assert [x.path for x in store.artifacts(a)] == ["/x/ckpt.pt"]
+        (job,) = store.claim_next("s", "w", 1, "h") if store.add_job(make_cfg(), "s") else []
+        store.finish_attempt(job.attempt_id, "pruned")
+        assert store.attempts(job.job_hash)[-1].state == "pruned"
+    assert len(runs(db=url)) == 2 and len(curves(db=url)) == 0
+    engine = make_engine(url)
+    with engine.connect() as conn:
+        assert conn.exec_driver_sql("SELECT count(*) FROM episodes").scalar() == 1
+    engine.dispose()
