@@ -7,7 +7,11 @@ commands' module stays as it is). Optuna's storage sits beside the run store
 
 from __future__ import annotations
 
+import contextlib
+import signal
+from collections.abc import Iterator
 from pathlib import Path
+from types import FrameType
 from typing import TYPE_CHECKING, Annotated
 
 import typer
@@ -106,18 +110,13 @@ def run(
     _quiet_optuna()
     console = Console(highlight=False)
     ex = _executor(executor, spec, url, runs_dir, retries)
+    lines = tune_output.TrialLines(console)
+    tuner = Tuner(spec, url, ex, trials=trials, parallel=workers, poll_s=poll, events=lines)
     try:
-        Tuner(
-            spec,
-            url,
-            ex,
-            trials=trials,
-            parallel=workers,
-            poll_s=poll,
-            events=tune_output.TrialLines(console),
-        ).run()
+        with _sigterm_as_interrupt():
+            tuner.run()
     finally:
-        ex.close()
+        ex.close()  # on Ctrl-C or SIGTERM too: the runners record their attempts interrupted
     console.print(tune_output.status(load_results(spec, url), _where(url), dashboard_target(url)))
 
 
@@ -137,6 +136,21 @@ def _executor(kind: str, spec: SweepSpec, url: str, runs_dir: Path, retries: int
     options = RunOptions(workers=1, runs_dir=runs_dir, max_retries=retries)
     check_run(spec.study([spec.baseline]), url, options)  # envs the trainer can drive; the store made
     return PoolExecutor(url, options)
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM (kill, a service manager) stops the tuner as Ctrl-C does: its trials stay RUNNING in
+    Optuna's storage, and the next `tune run` re-attaches to them."""
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _where(url: str) -> str:
