@@ -36,8 +36,12 @@ class PackParamNoise:
     def perturb_member(self, p: Params, pert: Params, s: int, gen: torch.Generator) -> None:
         """Re-draw member s's acting policy in place (at its episode start)."""
         noise = self.draw(p, s, gen)
-        for k, v in p.items():
-            pert[k][s] = v[s] + noise[k] if k in noise else v[s]
+        with torch.no_grad():  # written in place: no autograd graph, no temporaries
+            for k, v in p.items():
+                if k in noise:
+                    torch.add(v[s], noise[k], out=pert[k][s])
+                else:
+                    pert[k][s].copy_(v[s])
 
     def adapt(self, p: Params, obs: Tensor, gens: list[torch.Generator], active: np.ndarray) -> np.ndarray:
         """One adaptation on normalised obs (S, B, D); returns the distances d (S,)."""

@@ -165,32 +165,40 @@ class PackTrainer:
 
     # --- acting -------------------------------------------------------------------------------
 
-    def _act(self) -> np.ndarray:
+    def _act(self, obs: np.ndarray | None = None) -> np.ndarray:
+        """Every member's action for its observation (S, D) float32 (default: each m.obs)."""
         mean, std = self.obs_norm.mean_std()
-        obs = np.stack([m.obs for m in self.members])
+        if obs is None:
+            obs = np.stack([m.obs for m in self.members])
         return self.acting.act(obs, mean, std, warmup=self.cycles_done < self.cfg.loop.warmup_cycles)
 
     def _rollout(
         self, ep_returns: list[list[float]], ep_lengths: list[list[int]], actions: list[list[np.ndarray]]
     ) -> None:
+        n = len(self.members)
+        everyone = np.arange(n)
+        obs = np.stack([m.obs for m in self.members])  # s_t of every member, float32
         for _ in range(self.cfg.loop.rollout_steps):
-            acts = self._act()
+            acts = self._act(obs)
+            # this step's transitions, a row per member; row s of cur is s's next s_t
+            nxt, cur = np.empty_like(obs), obs.copy()
+            rew, ep = np.empty(n, np.float32), np.empty(n, np.int64)
+            term_, trunc_ = np.zeros(n, np.bool_), np.zeros(n, np.bool_)
             idx: list[int] = []
-            step: list[tuple[np.ndarray, np.ndarray, float, bool, bool, int]] = []
             for s, m in enumerate(self.members):
                 if not m.active:
                     continue
                 a = acts[s]
                 obs1, r, term, trunc, _ = self.envs[s].step(self.centre + self.half * a)
-                obs1 = obs1.astype(np.float32)
+                nxt[s] = obs1  # the float32 cast on assignment, as astype(np.float32)
+                cur[s] = nxt[s]
                 r = float(r)
                 idx.append(s)
-                step.append((m.obs, obs1, r, bool(term), bool(trunc), m.episode))
+                rew[s], term_[s], trunc_[s], ep[s] = r, term, trunc, m.episode
                 actions[s].append(a)
                 m.ep_return += r
                 m.ep_len += 1
                 m.total_steps += 1
-                m.obs = obs1
                 if term or trunc:
                     ep_returns[s].append(m.ep_return)
                     ep_lengths[s].append(m.ep_len)
@@ -199,23 +207,22 @@ class PackTrainer:
                     m.episodes += 1
                     m.episode += 1
                     m.ep_return, m.ep_len = 0.0, 0
-                    m.obs = self.envs[s].reset()[0].astype(np.float32)
+                    cur[s] = self.envs[s].reset()[0]
                     self.acting.episode_start(s)
             if idx:  # the members' transitions stored at once, one array op per field
-                members = np.array(idx)
-                o0, o1, rew, term_, trunc_, ep = zip(*step, strict=True)
-                obs0 = np.stack(o0)
-                self.replay.add_many(
-                    members,
-                    obs0,
-                    acts[members],
-                    np.array(rew, np.float32),
-                    np.stack(o1),
-                    np.array(term_),
-                    np.array(trunc_),
-                    np.array(ep),
-                )
-                self.obs_norm.update_many(members, obs0)
+                if len(idx) == n:  # every member: the rows as they are, no gathers
+                    members, o0, a0, o1 = everyone, obs, acts, nxt
+                    fields = (rew, term_, trunc_, ep)
+                else:
+                    members = np.array(idx)
+                    o0, a0, o1 = obs[members], acts[members], nxt[members]
+                    fields = (rew[members], term_[members], trunc_[members], ep[members])
+                self.replay.add_many(members, o0, a0, fields[0], o1, *fields[1:])
+                self.obs_norm.update_many(members, o0)
+            obs = cur
+        for s, m in enumerate(self.members):
+            if m.active:
+                m.obs = obs[s].copy()
 
     # --- training -----------------------------------------------------------------------------
 
