@@ -8,51 +8,22 @@ test), else against a throwaway server this session starts from the system's pac
 
 from __future__ import annotations
 
-import os
-import subprocess
 from collections.abc import Iterator
 from pathlib import Path
 
 import pg_server
 import pytest
-from sqlalchemy import create_engine, text
+from store_helpers import wipe_pg
 
 from roboaux_lab.db import RunStore, init_db
-from roboaux_lab.db.models import Base
 
-PG_ENV = "ROBOAUX_TEST_PG_URL"
 BACKENDS = ["sqlite", "postgresql"]
 
 
 @pytest.fixture(scope="session")
 def pg_url() -> Iterator[str]:
     """ROBOAUX_TEST_PG_URL, or a server started for this session (skipped where none can be)."""
-    url = os.environ.get(PG_ENV)
-    if url:
-        yield url
-        return
-    why = pg_server.available()
-    if why is not None:
-        pytest.skip(f"PostgreSQL: {why}; set {PG_ENV} to test against a server")
-    server = pg_server.Server()
-    try:
-        url = server.start()
-    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-        server.stop()
-        pytest.skip(f"PostgreSQL: could not start a local server: {exc}")
-    try:
-        yield url
-    finally:
-        server.stop()
-
-
-def _wipe_pg(url: str) -> None:
-    engine = create_engine(url)
-    with engine.begin() as conn:
-        conn.execute(text("DROP VIEW IF EXISTS curves, runs"))
-        Base.metadata.drop_all(conn)
-        conn.execute(text("DROP TABLE IF EXISTS alembic_version"))
-    engine.dispose()
+    yield from pg_server.serve()
 
 
 @pytest.fixture(autouse=True)
@@ -65,7 +36,7 @@ def fresh_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
     """A URL with no store behind it yet (SQLite: no file; PostgreSQL: an emptied database)."""
     if request.param == "postgresql":
         url = request.getfixturevalue("pg_url")
-        _wipe_pg(url)
+        wipe_pg(url)
         return url
     return f"sqlite:///{tmp_path / 'store.sqlite'}"
 

@@ -15,9 +15,35 @@ import shutil
 import socket
 import subprocess
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 DRIVER_URL = "postgresql+psycopg://postgres@127.0.0.1:{port}/postgres"
+PG_ENV = "ROBOAUX_TEST_PG_URL"
+
+
+def serve() -> Iterator[str]:
+    """A session's PostgreSQL URL: ROBOAUX_TEST_PG_URL, else a server started here and stopped
+    when the generator closes (a pytest fixture's body; skipped, saying why, where none can be)."""
+    import pytest
+
+    url = os.environ.get(PG_ENV)
+    if url:
+        yield url
+        return
+    why = available()
+    if why is not None:
+        pytest.skip(f"PostgreSQL: {why}; set {PG_ENV} to test against a server")
+    server = Server()
+    try:
+        url = server.start()
+    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+        server.stop()
+        pytest.skip(f"PostgreSQL: could not start a local server: {exc}")
+    try:
+        yield url
+    finally:
+        server.stop()
 
 
 def pg_bin() -> Path | None:

@@ -11,6 +11,20 @@ from roboaux_lab.db import RunStore, init_db
 KEYS = 10
 
 
+def wipe_pg(url: str) -> None:
+    """Empty a PostgreSQL database of every table and view of the store."""
+    from sqlalchemy import create_engine, text
+
+    from roboaux_lab.db.models import Base
+
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        conn.execute(text("DROP VIEW IF EXISTS curves, runs"))
+        Base.metadata.drop_all(conn)
+        conn.execute(text("DROP TABLE IF EXISTS alembic_version"))
+    engine.dispose()
+
+
 def make_cfg(seed: int = 0, **overrides: Any) -> RunConfig:
     """A smoke-budget config with dotted overrides (no make_config: its name check imports torch)."""
     return apply_overrides(RunConfig(budget="smoke"), {**BUDGETS["smoke"], "seed": seed, **overrides})

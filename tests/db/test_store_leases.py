@@ -9,7 +9,7 @@ import os
 from pathlib import Path
 
 import pytest
-from store_helpers import make_cfg
+from store_helpers import make_cfg, wipe_pg
 
 from roboaux_lab.db import AttemptStateError, ClaimedJob, LeaseLostError, RunStore, init_db
 from roboaux_lab.db import queries as q
@@ -118,9 +118,7 @@ def test_postgresql_leases_ignore_a_workers_skewed_clock(
 ) -> None:
     """A worker whose clock is two hours behind still stamps the server's time, so a reaper with a
     true clock does not reap it, and one two hours ahead does not keep a dead worker alive."""
-    from conftest import _wipe_pg
-
-    _wipe_pg(pg_url)
+    wipe_pg(pg_url)
     init_db(pg_url)
     with RunStore(pg_url) as store:
         store.add_jobs([make_cfg(0), make_cfg(1)], "s")

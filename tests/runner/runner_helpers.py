@@ -64,6 +64,22 @@ def cli_process(args: Sequence[str], cwd: Path, **kw: Any) -> subprocess.Popen[s
     )
 
 
+def worker_process(args: Sequence[str], cwd: Path, **kw: Any) -> subprocess.Popen[str]:
+    """``roboaux worker ARGS`` as a subprocess, in its own session (so a test can kill its group)."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    env.pop("ROBOAUX_DB", None)
+    return subprocess.Popen(
+        [sys.executable, "-m", "roboaux_lab", "worker", *args],
+        cwd=cwd,
+        env=env,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+        **kw,
+    )
+
+
 def wait_for(what: str, predicate: Callable[[], Any], timeout: float = 60.0, every: float = 0.05) -> Any:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
