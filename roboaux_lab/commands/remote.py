@@ -28,21 +28,20 @@ def run_remote_in_foreground(
     """Run a study on remote workers with live progress and a summary; exit 1 if jobs failed for good."""
     from roboaux_lab.commands import study_output
     from roboaux_lab.commands.progress import ProgressDisplay
-    from roboaux_lab.runner.executors import run_remote
+    from roboaux_lab.runner.executors import open_remote
     from roboaux_lab.studies.expand import expand
-
-    n = len(expand(spec))
-    where = remote.scheduler if remote.executor == "dask" else f"{remote.executor} jobs"
-    console.print(
-        f"[bold]{spec.store_name}[/]: {n} jobs on {options.workers} worker slots ({where}); "
-        f"store {display_name(url)}; job folders in {options.runs_dir}/"
-    )
 
     def say(line: str) -> None:
         console.print(f"[yellow]note[/]: {escape(line)}")
 
-    with ProgressDisplay(console, spec.store_name, n, options.max_retries) as display:
-        result = run_remote(spec, url, options, remote, display, say)
+    with open_remote(spec, url, options, remote, say) as run:  # bad input fails here, before the bars
+        n = len(expand(spec))
+        console.print(
+            f"[bold]{spec.store_name}[/]: {n} jobs on {options.workers} worker slots ({run.where}); "
+            f"store {display_name(url)}; job folders in {options.runs_dir}/"
+        )
+        with ProgressDisplay(console, spec.store_name, n, options.max_retries) as display:
+            result = run.run(display)
     console.print(study_output.summary(result.views, options.max_retries))
     failed = [v for v in result.views if v.state == "failed"]
     if failed:

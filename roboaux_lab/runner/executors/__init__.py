@@ -15,11 +15,31 @@ from typing import TYPE_CHECKING
 from roboaux_lab.runner.executors.options import BATCH, EXECUTORS, BatchOptions, RemoteOptions
 
 if TYPE_CHECKING:
+    from roboaux_lab.runner.executors.batch import BatchRun
+    from roboaux_lab.runner.executors.dask_run import DaskRun
     from roboaux_lab.runner.options import RunEvents, RunOptions
     from roboaux_lab.runner.run import RunResult
     from roboaux_lab.studies.spec import StudySpec
 
-__all__ = ["BATCH", "EXECUTORS", "BatchOptions", "RemoteOptions", "run_remote"]
+__all__ = ["BATCH", "EXECUTORS", "BatchOptions", "RemoteOptions", "open_remote", "run_remote"]
+
+
+def open_remote(
+    spec: StudySpec,
+    url: str,
+    options: RunOptions,
+    remote: RemoteOptions,
+    say: Callable[[str], None] = print,
+) -> DaskRun | BatchRun:
+    """A checked, connected run on ``remote.executor``'s workers (``dask``, ``slurm`` or ``pbs``):
+    bad input is refused here, before anything is submitted; ``.run(events)`` runs the study."""
+    if remote.executor in BATCH:
+        from roboaux_lab.runner.executors.batch import BatchRun
+
+        return BatchRun(spec, url, options, remote, say)
+    from roboaux_lab.runner.executors.dask_run import DaskRun
+
+    return DaskRun(spec, url, options, remote, say)
 
 
 def run_remote(
@@ -30,11 +50,6 @@ def run_remote(
     events: RunEvents | None = None,
     say: Callable[[str], None] = print,
 ) -> RunResult:
-    """Run a study on ``remote.executor``'s workers (``dask``, ``slurm`` or ``pbs``) until it is done."""
-    if remote.executor in BATCH:
-        from roboaux_lab.runner.executors.batch import run_on_batch
-
-        return run_on_batch(spec, url, options, remote, events, say)
-    from roboaux_lab.runner.executors.dask_run import run_on_dask
-
-    return run_on_dask(spec, url, options, remote, events, say)
+    """Run a study on ``remote.executor``'s workers until no job is left to run."""
+    with open_remote(spec, url, options, remote, say) as run:
+        return run.run(events)

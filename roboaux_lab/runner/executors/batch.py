@@ -19,7 +19,7 @@ from collections.abc import Callable
 from typing import Any
 
 from roboaux_lab.runner.errors import RunnerError
-from roboaux_lab.runner.executors.dask_run import run_on_dask
+from roboaux_lab.runner.executors.dask_run import DaskRun
 from roboaux_lab.runner.executors.options import BatchOptions, RemoteOptions, check_store_url
 from roboaux_lab.runner.options import RunEvents, RunOptions
 from roboaux_lab.runner.run import RunResult, check_run
@@ -103,24 +103,44 @@ def start_cluster(opts: BatchOptions, workers: int, kind: str = "slurm") -> Any:
     return cluster
 
 
-def run_on_batch(
-    spec: StudySpec,
-    url: str,
-    options: RunOptions,
-    remote: RemoteOptions,
-    events: RunEvents | None = None,
-    say: Callable[[str], None] = print,
-) -> RunResult:
-    """Start a batch cluster for ``options.workers`` slots, run the study on it, close it."""
-    check_store_url(url, remote.executor)  # SQLite refused before any job reaches the queue
-    cluster_kwargs(remote.batch, remote.executor)  # bad cores or walltime: before any job is queued
-    check_run(spec, url, options)
-    stop_after, _ = margins(walltime_seconds(remote.batch.walltime))
-    cluster = start_cluster(remote.batch, options.workers, remote.executor)
-    try:
-        n, address = jobs_for(options.workers, remote.batch.cores), cluster.scheduler_address
-        say(f"{remote.executor}: {n} batch jobs of {remote.batch.cores} slots, scheduler {address}")
-        on_cluster = dataclasses.replace(remote, scheduler=cluster.scheduler_address)
-        return run_on_dask(spec, url, options, on_cluster, events, say, deadline_s=stop_after)
-    finally:
-        cluster.close()
+class BatchRun:
+    """A study run on batch jobs: checks, then a dask-jobqueue cluster (its scheduler here) with a
+    :class:`DaskRun` on it. A context manager; closing it cancels the cluster's jobs."""
+
+    def __init__(
+        self,
+        spec: StudySpec,
+        url: str,
+        options: RunOptions,
+        remote: RemoteOptions,
+        say: Callable[[str], None] = print,
+    ) -> None:
+        check_store_url(url, remote.executor)  # SQLite refused before any job reaches the queue
+        cluster_kwargs(remote.batch, remote.executor)  # bad cores or walltime, likewise
+        check_run(spec, url, options)
+        stop_after, _ = margins(walltime_seconds(remote.batch.walltime))
+        self.cluster = start_cluster(remote.batch, options.workers, remote.executor)
+        try:
+            address = self.cluster.scheduler_address
+            n = jobs_for(options.workers, remote.batch.cores)
+            self.where = f"{n} {remote.executor} jobs of {remote.batch.cores} slots, scheduler {address}"
+            on_cluster = dataclasses.replace(remote, scheduler=address)
+            self.dask = DaskRun(spec, url, options, on_cluster, say, deadline_s=stop_after)
+        except BaseException:
+            self.cluster.close()
+            raise
+
+    def run(self, events: RunEvents | None = None) -> RunResult:
+        return self.dask.run(events)
+
+    def close(self) -> None:
+        try:
+            self.dask.close()
+        finally:
+            self.cluster.close()
+
+    def __enter__(self) -> BatchRun:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

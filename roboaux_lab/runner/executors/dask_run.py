@@ -44,10 +44,85 @@ STOP_GRACE_S = 30.0
 
 
 def worker_args(study: str, url: str, options: RunOptions, remote: RemoteOptions) -> tuple[str, ...]:
-    """``roboaux worker`` as each slot runs it."""
+    """``roboaux worker`` as each slot runs it: the run's study, store, runs folder and settings."""
     args = ["worker", "--db", url, "--runs-dir", str(Path(options.runs_dir).absolute()), "--study", study]
-    args += ["--idle-exit", f"{remote.idle_exit_s:g}"]
+    args += ["--idle-exit", f"{remote.idle_exit_s:g}", "--workers", str(options.workers)]
+    args += ["--retries", str(options.max_retries), "--heartbeat", f"{options.heartbeat_s:g}"]
+    args += ["--lease", f"{options.stale_s:g}"]  # the submitter reaps with the same lease
+    if options.pack is not None:
+        args += ["--pack", str(options.pack)]
+    if options.prune:
+        args.append("--prune")
     return (*args, *remote.worker_args)
+
+
+class DaskRun:
+    """A study run on a Dask scheduler's workers: everything that can be refused is checked when
+    it is made (the address, the store, the scheduler reached, options, envs, SQLite's hosts), so
+    a caller draws its progress only after; :meth:`run` then submits and waits. A context manager."""
+
+    def __init__(
+        self,
+        spec: StudySpec,
+        url: str,
+        options: RunOptions,
+        remote: RemoteOptions,
+        say: Callable[[str], None] = print,
+        deadline_s: float | None = None,
+    ) -> None:
+        self.spec, self.url, self.options, self.remote = spec, url, options, remote
+        self.address = check_scheduler(remote.scheduler)
+        self.where = self.address
+        self.sqlite = check_store_url(url, remote.executor)
+        self.here = socket.gethostname()
+        self.deadline_s = deadline_s
+        self.client = connect(self.address, remote.connect_timeout_s)
+        try:
+            check_run(spec, url, options)  # options, envs, the store (created or migrated)
+            if self.sqlite:
+                check_hosts_local(self.client.run(socket.gethostname), self.here)
+            if not self.client.scheduler_info().get("workers"):
+                say(f"no Dask workers on {self.address} yet: the slots start as workers join")
+        except BaseException:
+            self.close()
+            raise
+
+    def run(self, events: RunEvents | None = None) -> RunResult:
+        """Submit the study's jobs to the store, then keep the slots going until none is left to run.
+
+        Raises:
+            RunnerError: Slots that keep failing, or the scheduler lost mid-run.
+            KeyboardInterrupt: After the slots were told to stop (their jobs end as interrupted).
+        """
+        spec, options = self.spec, self.options
+        store = RunStore(self.url)
+        try:
+            jobs = prepare_study(store, spec)
+            slot = WorkerSlot(
+                worker_args(spec.store_name, self.url, options, self.remote),
+                f"roboaux-stop-{uuid.uuid4().hex}",
+                sqlite_host=self.here if self.sqlite else None,
+                deadline_s=self.deadline_s,
+                command=self.remote.worker_command,
+            )
+            sizes = pack_sizes(jobs, options.workers, options.pack)
+            watch = StoreWatch(store, spec.store_name, jobs, events or NoEvents())
+            views = _Slots(self.client, slot, options, self.remote, watch, sizes, self.address).run()
+            return RunResult(spec.store_name, tuple(views), sizes)
+        finally:
+            store.close()
+
+    def close(self) -> None:
+        try:
+            self.client.close(timeout=5)
+        except Exception:  # a scheduler that is already gone
+            pass
+
+    def __enter__(self) -> DaskRun:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def run_on_dask(
@@ -57,7 +132,6 @@ def run_on_dask(
     remote: RemoteOptions,
     events: RunEvents | None = None,
     say: Callable[[str], None] = print,
-    deadline_s: float | None = None,
 ) -> RunResult:
     """Run (or resume) a study on a Dask cluster's workers; returns when no job is left to run.
 
@@ -66,34 +140,8 @@ def run_on_dask(
             with workers on other hosts, slots that keep failing, or a scheduler lost mid-run.
         KeyboardInterrupt: After the slots were told to stop (their jobs end as interrupted).
     """
-    address = check_scheduler(remote.scheduler)
-    sqlite = check_store_url(url, remote.executor)
-    client = connect(address, remote.connect_timeout_s)
-    try:
-        check_run(spec, url, options)  # options, envs, the store (created or migrated): before any job
-        here = socket.gethostname()
-        if sqlite:
-            check_hosts_local(client.run(socket.gethostname), here)
-        if not client.scheduler_info().get("workers"):
-            say(f"no Dask workers on {address} yet: the slots start as workers join")
-        store = RunStore(url)
-        try:
-            jobs = prepare_study(store, spec)
-            slot = WorkerSlot(
-                worker_args(spec.store_name, url, options, remote),
-                f"roboaux-stop-{uuid.uuid4().hex}",
-                sqlite_host=here if sqlite else None,
-                deadline_s=deadline_s,
-                command=remote.worker_command,
-            )
-            sizes = pack_sizes(jobs, options.workers, options.pack)
-            watch = StoreWatch(store, spec.store_name, jobs, events or NoEvents())
-            views = _Slots(client, slot, options, remote, watch, sizes, address).run()
-            return RunResult(spec.store_name, tuple(views), sizes)
-        finally:
-            store.close()
-    finally:
-        _close(client)
+    with DaskRun(spec, url, options, remote, say) as run:
+        return run.run(events)
 
 
 def connect(address: str, timeout_s: float) -> Any:
@@ -105,13 +153,6 @@ def connect(address: str, timeout_s: float) -> Any:
     except (OSError, TimeoutError) as exc:
         why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RunnerError(f"cannot reach the Dask scheduler at {address}: {why}") from None
-
-
-def _close(client: Any) -> None:
-    try:
-        client.close(timeout=5)
-    except Exception:  # a scheduler that is already gone
-        pass
 
 
 @dataclass

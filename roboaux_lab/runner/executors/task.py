@@ -76,7 +76,7 @@ def run_slot(slot: WorkerSlot) -> SlotExit:
     if slot.sqlite_host is not None and host != slot.sqlite_host:
         why = f"the store is a SQLite file on {slot.sqlite_host}; this Dask worker runs on {host}"
         return SlotExit(host, None, None, why)
-    args = list(slot.args)
+    args = [*slot.args, *_dask_worker_args()]
     if slot.deadline_s is not None:
         left = slot.deadline_s - _process_age_s()
         if left < MIN_RUN_S:
@@ -113,6 +113,22 @@ def _wait(proc: subprocess.Popen[str], stop_event: str) -> bool:
             with contextlib.suppress(ProcessLookupError):
                 proc.send_signal(signal.SIGTERM)
     return stopped
+
+
+def _dask_worker_args() -> list[str]:
+    """``--label`` (the Dask worker's name) and ``--host-workers`` (the Dask slots on this host, which
+    share its memory), when this runs in a Dask worker."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+        workers = worker.client.scheduler_info(n_workers=-1)["workers"].values()
+    except Exception:  # not in a Dask worker, or the scheduler cannot say
+        return []
+    mine = (
+        sum(int(w.get("nthreads", 1)) for w in workers if w.get("host") == worker.ip) or worker.state.nthreads
+    )
+    return ["--label", f"dask:{worker.name}", "--host-workers", str(max(mine, 1))]
 
 
 def _event(name: str) -> Any:
