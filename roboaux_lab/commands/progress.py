@@ -11,7 +11,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextC
 from roboaux_lab.runner.jobs import JobView
 from roboaux_lab.studies.expand import JobSpec
 
-FINISHED = ("done", "diverged", "failed", "cancelled")
+FINISHED = ("done", "diverged", "failed", "cancelled", "pruned", "stopped")
 STYLE = {
     "succeeded": "green",
     "diverged": "yellow",
@@ -19,6 +19,7 @@ STYLE = {
     "lost": "magenta",
     "interrupted": "yellow",
     "cancelled": "dim",
+    "pruned": "dim",
 }
 
 

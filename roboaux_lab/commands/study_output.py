@@ -187,12 +187,34 @@ def status(
     command: str = "roboaux study run",
 ) -> RenderableType:
     c = counts(views)
-    order = ("succeeded", "running", "pending", "diverged", "failed", "lost", "interrupted", "cancelled")
+    order = (
+        "succeeded",
+        "running",
+        "pending",
+        "diverged",
+        "failed",
+        "lost",
+        "interrupted",
+        "cancelled",
+        "pruned",
+    )
     parts = [f"{c[s]} {s}" for s in order if c.get(s)]
     lines: list[RenderableType] = [
         Text.assemble((study, "bold"), f" in {where}: {len(views)} jobs: ", ", ".join(parts))
     ]
+    stopped = [v for v in views if v.stop_requested]
+    if stopped:
+        held = sum(v.state != "pruned" and v.state != "running" for v in stopped)
+        lines.append(
+            Text(
+                f"{len(stopped)} jobs have a stop request (a sweep pruned them): "
+                f"{sum(v.state == 'pruned' for v in stopped)} pruned, "
+                f"{sum(v.state == 'running' for v in stopped)} stopping at their next epoch, "
+                f"{held} held back; RunStore.clear_stop makes them runnable again"
+            )
+        )
     if run:
+        lines.append(workers_table(run))
         table = Table(
             "running job",
             "attempt",
@@ -234,6 +256,25 @@ def status(
             )
         )
     return Group(*lines)
+
+
+def workers_table(run: Sequence[RunningView]) -> Table:
+    """One row per running pack (a worker process: host, label, pid): its jobs, their epochs and
+    its last heartbeat (the freshest of its attempts', on the database's clock)."""
+    packs: dict[tuple[str, str, str], list[RunningView]] = {}
+    for r in run:
+        att = r.view.latest
+        assert att is not None
+        packs.setdefault((att.host or "?", att.worker or "?", str(att.pid or "?")), []).append(r)
+    table = Table("host", "worker", "pid", "pack", "epochs", "heartbeat", box=None, header_style="bold",
+                  padding=(0, 2), title="workers", title_justify="left")  # fmt: skip
+    for (host, worker, pid), members in sorted(packs.items()):
+        ages = [r.heartbeat_age_s for r in members if r.heartbeat_age_s is not None]
+        epochs = sorted({f"{r.epoch or 0}/{r.view.job.config.loop.epochs}" for r in members})
+        table.add_row(
+            host, worker, pid, _n(len(members), "job"), ", ".join(epochs), _age(min(ages, default=None))
+        )
+    return table
 
 
 def summary(views: Sequence[JobView], max_retries: int) -> RenderableType:

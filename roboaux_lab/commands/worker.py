@@ -110,9 +110,5 @@ def worker(
         stamp = dt.datetime.now().strftime("%H:%M:%S")
         console.print(f"[dim]{stamp}[/] {escape(line)}")
 
-    from roboaux_lab.db.engine import display_name
-
-    say(f"worker {label} on {host or 'this host'}: store {display_name(url)}; job folders in {runs_dir}/; "
-        f"{'study ' + study if study else 'any study'}")  # fmt: skip
     result = run_worker(options, say)
     say(f"exiting: {result.reason}; {result.jobs} job(s) in {result.packs} pack(s)")

@@ -19,7 +19,7 @@ from sqlalchemy import URL, Connection, Engine, create_engine, event, inspect, m
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.dialects.postgresql import Insert as PGInsert
 from sqlalchemy.dialects.sqlite import Insert as SQLiteInsert
-from sqlalchemy.exc import ArgumentError
+from sqlalchemy.exc import ArgumentError, OperationalError
 
 from roboaux_lab.db.errors import (
     NotADatabaseError,
@@ -317,6 +317,11 @@ def init_db(url: str | None = None) -> str:
         path.parent.mkdir(parents=True, exist_ok=True)
     engine = make_engine(url, create=True, foreign_keys=False)  # see make_engine; 0003 checks them
     try:
+        if path is None:  # a server: say in one line that it cannot be reached
+            try:
+                engine.connect().close()
+            except OperationalError as exc:
+                raise UnreachableError(f"cannot reach {where}: {first_line(exc)}") from None
         with engine.begin() as conn:
             if conn.dialect.name == "postgresql":
                 conn.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": _MIGRATION_LOCK_KEY})

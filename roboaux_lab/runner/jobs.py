@@ -121,6 +121,9 @@ class RunningView:
 
 
 def running(store: RunStore, views: Sequence[JobView], now: dt.datetime | None = None) -> list[RunningView]:
+    """The running jobs among ``views``; heartbeat ages on the database's clock (the one leases use)."""
+    if now is None and any(v.state == "running" for v in views):
+        now = store.now()
     now = now or dt.datetime.now(dt.UTC)
     out = []
     for v in views:

@@ -117,7 +117,9 @@ class Coordinator:
 
     def _refresh(self) -> None:
         views = job_views(self.store, self.jobs)
-        claimable = [v for v in views if v.job.hash not in self.released]
+        # a live worker's claims stay its own (it may be giving one back right now)
+        held = {j.hash for c in self._alive() for j in (c.attempts or {}).values()} | self.released
+        claimable = [v for v in views if v.job.hash not in held]
         self.runnable = runnable_packs(claimable, self.sizes, self.opts.max_retries)
         self.dirty = False
         self.events.study_progress(views)

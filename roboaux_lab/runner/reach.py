@@ -10,6 +10,7 @@ it releases the claim as ``interrupted`` (no retry counted) and leaves the job f
 
 from __future__ import annotations
 
+import contextlib
 import socket
 from collections.abc import Sequence
 from pathlib import Path
@@ -52,12 +53,10 @@ def release_unreachable(store: RunStore, claimed: Sequence[ClaimedJob], queue: A
         if why is None:
             keep.append(c)
             continue
-        try:
-            store.finish_attempt(c.attempt_id, "interrupted", error=f"released: {why}")
-        except AttemptStateError:
-            continue
-        try:
+        try:  # told first: a pool must not see the job runnable before it knows to leave it
             queue.put(Released(c.attempt_id, c.job_hash, why))
         except Exception:  # progress is best effort; the store has the reason
             pass
+        with contextlib.suppress(AttemptStateError):
+            store.finish_attempt(c.attempt_id, "interrupted", error=f"released: {why}", token=c.lease_token)
     return keep

@@ -121,6 +121,11 @@ class RemoteWorker:
     # --- the loop -----------------------------------------------------------------------------
 
     def run(self) -> WorkerResult:
+        which = f"study {self.opts.study}" if self.opts.study else "any study"
+        self.say(
+            f"worker {self.opts.label} (pid {os.getpid()} on {self.host}): store {self.store}, "
+            f"job folders in {self.runs_dir}; {which}"
+        )
         queue = self.ctx.Queue()
         idle_since: float | None = None
         try:
@@ -268,7 +273,8 @@ class RemoteWorker:
                 h = claimed.get(msg.attempt_id)
                 why = f": {msg.error}" if msg.error else ""
                 self.say(f"{msg.state}: {plan.label(h) if h else msg.attempt_id}{why}")
-            elif isinstance(msg, Released):
+            elif isinstance(msg, Released):  # given back untouched: not one of this worker's jobs
+                claimed.pop(msg.attempt_id, None)
                 self.result.released.add(msg.job_hash)
                 self.say(f"released {plan.label(msg.job_hash)}: {msg.why}")
 

@@ -135,3 +135,38 @@ def test_a_store_path_that_is_not_a_database_is_one_line_and_left_untouched(tmp_
             f"error: {notes} is not a SQLite database (left untouched); give a .sqlite file or a new path"
         ], out
     assert notes.read_text() == "a = 1\n" and sorted(p.name for p in tmp_path.iterdir()) == ["notes.toml"]
+
+
+def test_submit_records_the_jobs_once_and_says_what_was_new(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'new' / 'store.sqlite'}"  # submit creates the store
+    a = write_study(tmp_path, "a", arms={"no aux": {"aux.losses": []}, "caus": {"aux.losses": ["caus"]}})
+    b = write_study(tmp_path, "b", arms={"no aux": {"aux.losses": []}, "tc": {"aux.losses": ["tc"]}})
+    code, out = _run("submit", str(a), "--db", url, "--seeds", "0-1")
+    assert code == 0, out
+    assert "submitted a to " in out and "4 jobs, 4 new, 0 already there; 4 to run" in out
+    assert f"roboaux worker --db {url} --study 'a'" in out
+    assert (
+        "4 jobs, 0 new, 4 already there; 4 to run" in _run("submit", str(a), "--db", url, "--seeds", "0-1")[1]
+    )
+    code, out = _run("submit", str(b), "--db", url, "--seeds", "0-1")  # shares the no-aux baselines
+    assert code == 0 and "4 jobs, 2 new, 2 already there; 4 to run" in out, out
+    from roboaux_lab.db import RunStore
+
+    store = RunStore(url)
+    assert len(store.study_jobs("a")) == 4 and len(store.study_jobs("b")) == 4
+    assert store.runnable_studies() == ["a", "b"]
+    assert all(not store.attempts(r.job.hash) for r in store.study_jobs("b"))  # nothing ran
+
+
+def test_submit_bad_input_is_one_line_and_writes_nothing(tmp_path: Path) -> None:
+    path = write_study(tmp_path, "a", arms={"no aux": {"aux.losses": []}})
+    for db, says in (
+        ("mysql://u@localhost/x", "unsupported database 'mysql'"),
+        ("postgres://u@localhost/x", "unsupported database 'postgres'"),
+        (
+            "postgresql+psycopg://nobody@127.0.0.1:1/x",
+            "cannot reach postgresql+psycopg://nobody@127.0.0.1:1/x",
+        ),
+    ):
+        code, out = _run("submit", str(path), "--db", db)
+        assert code == 2 and len(out.strip().splitlines()) == 1 and says in out, (db, out)
