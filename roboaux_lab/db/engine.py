@@ -1,4 +1,5 @@
-"""URL resolution, engines, schema versioning: the only place that knows which database it talks to.
+"""Engines and schema versioning: the only place that knows which database it talks to (what a URL
+means is ``urls.py``, re-exported here).
 
 SQLite set-up follows SQLAlchemy's "Enabling Non-Legacy SQLite Transactional Modes" recipe: the
 sqlite3 driver's own BEGIN handling is switched off (``isolation_level = None``) and a ``begin``
@@ -10,16 +11,15 @@ PostgreSQL needs nothing special; everything outside this module is portable SQL
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
-from sqlalchemy import URL, Connection, Engine, create_engine, event, inspect, make_url, text
+from sqlalchemy import URL, Connection, Engine, create_engine, event, inspect, text
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.dialects.postgresql import Insert as PGInsert
 from sqlalchemy.dialects.sqlite import Insert as SQLiteInsert
-from sqlalchemy.exc import ArgumentError, OperationalError
+from sqlalchemy.exc import OperationalError
 
 from roboaux_lab.db.errors import (
     NotADatabaseError,
@@ -29,91 +29,36 @@ from roboaux_lab.db.errors import (
     UnreachableError,
 )
 from roboaux_lab.db.models import SCHEMA_VERSION
+from roboaux_lab.db.urls import (  # re-exported: the store's modules import them from here
+    BACKENDS,
+    DEFAULT_URL,
+    ENV_VAR,
+    check_url,
+    display_name,
+    first_line,
+    resolve_url,
+    sqlite_path,
+)
 
-DEFAULT_URL = "sqlite:///db/roboaux.sqlite"
-ENV_VAR = "ROBOAUX_DB"
+__all__ = [
+    "BACKENDS",
+    "DEFAULT_URL",
+    "ENV_VAR",
+    "alembic_config",
+    "check_schema",
+    "check_url",
+    "display_name",
+    "first_line",
+    "init_db",
+    "make_engine",
+    "read_revision",
+    "resolve_url",
+    "sqlite_path",
+    "upsert_insert",
+]
+
 BUSY_TIMEOUT_S = 60.0
 _MIGRATION_LOCK_KEY = 0x526F626F  # "Robo": the PostgreSQL advisory lock taken while migrating
-
-
-def resolve_url(url: str | None = None) -> str:
-    """The database URL to use: ``url``, else ``$ROBOAUX_DB``, else ``sqlite:///db/roboaux.sqlite``.
-
-    A bare path (no ``://``) means a SQLite file. Relative SQLite paths are made absolute against
-    the current working directory, so the URL means the same file in spawned workers.
-
-    Args:
-        url: Any SQLAlchemy URL, a file path, or None.
-
-    Returns:
-        The resolved URL as a string.
-    """
-    raw = url or os.environ.get(ENV_VAR) or DEFAULT_URL
-    if "://" not in raw:
-        raw = "sqlite:///" + raw
-    parsed = make_url(raw)
-    if parsed.get_backend_name() == "sqlite" and parsed.database and not _is_memory(parsed):
-        if not parsed.database.startswith("file:"):
-            parsed = parsed.set(database=str(Path(parsed.database).expanduser().absolute()))
-    return parsed.render_as_string(hide_password=False)
-
-
-BACKENDS = ("sqlite", "postgresql")
-
-
-def check_url(url: str | None) -> str:
-    """:func:`resolve_url`, refusing what the store cannot use, in one line.
-
-    Raises:
-        UnreachableError: Not a URL SQLAlchemy can parse, or a backend other than SQLite and
-            PostgreSQL (``postgres://``, ``mysql://``, ``http://``).
-    """
-    try:
-        resolved = resolve_url(url)
-        backend = make_url(resolved).get_backend_name()
-    except ArgumentError:
-        raise UnreachableError(f"{url!r} is not a database URL or path") from None
-    if backend not in BACKENDS:
-        raise UnreachableError(
-            f"{url!r}: unsupported database {backend!r}; give a SQLite path (sqlite:///FILE) "
-            "or a postgresql+psycopg://USER@HOST/DB URL"
-        )
-    return resolved
-
-
-def first_line(exc: Exception) -> str:
-    """A driver error's first line (psycopg's messages run to several)."""
-    orig = getattr(exc, "orig", None) or exc
-    text = str(orig).strip()
-    return text.splitlines()[0] if text else type(orig).__name__
-
-
-def display_name(url: str) -> str:
-    """What to call the database in a message: its file path, or the URL without password."""
-    path = sqlite_path(url)
-    return str(path) if path is not None else make_url(url).render_as_string(hide_password=True)
-
-
-def _is_memory(u: URL) -> bool:
-    return not u.database or u.database == ":memory:" or u.query.get("mode") == "memory"
-
-
-def sqlite_path(url: str) -> Path | None:
-    """The file behind a SQLite URL, or None for other backends.
-
-    Raises:
-        ValueError: For in-memory SQLite (each connection would see its own empty database) and
-            for ``file:`` URIs (the store builds its own URI to choose read-only or read-write).
-    """
-    u = make_url(url)
-    if u.get_backend_name() != "sqlite":
-        return None
-    if _is_memory(u):
-        raise ValueError("in-memory SQLite cannot be shared between connections; use a file")
-    assert u.database is not None
-    if u.database.startswith("file:"):
-        raise ValueError(f"give a plain sqlite:///path URL, not a SQLite URI: {url}")
-    return Path(u.database).expanduser().absolute()
 
 
 def make_engine(
