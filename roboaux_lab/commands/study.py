@@ -1,4 +1,4 @@
-"""``roboaux study``: list, show, plan, run, status and prune studies (thin commands).
+"""``roboaux study``: list, show, plan, run, submit, status and prune studies (thin commands).
 
 Every command takes a study name from ``studies/`` or a path to a study file, and the overrides
 ``--env`` (repeatable or comma-separated), ``--seeds`` (0,1,2 or 0-4), ``--budget``, ``--profile``
@@ -8,19 +8,34 @@ and ``--set key=value`` (repeatable: base overrides, parsed as ``roboaux train -
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 from rich.console import Console
 
 from roboaux_lab.commands import remote_options as ro
 from roboaux_lab.commands.errors import clean_errors
-from roboaux_lab.commands.train import parse_sets
-from roboaux_lab.config import PROFILES
-from roboaux_lab.studies.overriding import with_overrides
+from roboaux_lab.commands.study_args import (  # the options' types and helpers, shared with `tune`
+    Budget,
+    Db,
+    Env,
+    Name,
+    Pack,
+    Profile,
+    Retries,
+    RunsDir,
+    Seeds,
+    Sets,
+    StudiesDir,
+    Workers,
+    again_command,
+    default_studies_dir,
+    load,
+    sizes_for,
+    store_rates,
+    store_url,
+)
 from roboaux_lab.studies.spec import StudySpec, load_study, study_files
-from roboaux_lab.studies.store_names import run_flags
-from roboaux_lab.studies.validate import parse_seed_text
 
 study_app = typer.Typer(
     name="study",
@@ -31,98 +46,6 @@ study_app = typer.Typer(
 
 
 clean = clean_errors  # known errors (store errors included) -> one red line, no traceback
-
-
-def default_studies_dir() -> Path:
-    """./studies, or the studies folder of the source tree this package is installed from."""
-    here = Path("studies")
-    repo = Path(__file__).resolve().parents[2] / "studies"  # roboaux_lab/commands/ -> the repo
-    return here if here.is_dir() or not repo.is_dir() else repo
-
-
-Name = Annotated[str, typer.Argument(help="A study in studies/ (see `roboaux study list`) or a study file.")]
-Env = Annotated[
-    list[str] | None, typer.Option("--env", help="Envs instead of the study's (repeat or comma-separate).")
-]
-Seeds = Annotated[str | None, typer.Option(help="Seeds instead of the study's: 0,1,2 or 0-4.")]
-Budget = Annotated[str | None, typer.Option(help="smoke, quick or full instead of the study's budget.")]
-Profile = Annotated[
-    str | None,
-    typer.Option(help=f"Fidelity profile instead of the study's: {', '.join(PROFILES)} (docs/fidelity.md)."),
-]
-Sets = Annotated[
-    list[str] | None,
-    typer.Option(
-        "--set", help="A base config key=value for every arm (repeatable), as `roboaux train --set`."
-    ),
-]
-Db = Annotated[
-    str | None,
-    typer.Option("--db", help="Store URL or SQLite path (default $ROBOAUX_DB, then db/roboaux.sqlite)."),
-]
-Workers = Annotated[int, typer.Option(help="Worker processes.")]
-Pack = Annotated[
-    int | None,
-    typer.Option(help="Most jobs per pack (default: all jobs that may share one, bounded by memory)."),
-]
-Retries = Annotated[int, typer.Option(help="Retries of a failed job.")]
-RunsDir = Annotated[Path, typer.Option(help="Where job folders (log, checkpoints, replay) go.")]
-StudiesDir = Annotated[Path | None, typer.Option(help="Where study names are looked up.", hidden=True)]
-
-
-def load(
-    name: str,
-    env: list[str] | None = None,
-    seeds: str | None = None,
-    budget: str | None = None,
-    studies_dir: Path | None = None,
-    profile: str | None = None,
-    sets: list[str] | None = None,
-) -> StudySpec:
-    """The study with the command line's overrides, validated."""
-    spec = load_study(name, studies_dir or default_studies_dir())
-    envs = [e.strip() for item in env for e in item.split(",") if e.strip()] if env else None
-    return with_overrides(
-        spec,
-        envs=envs,
-        seeds=parse_seed_text(seeds) if seeds else None,
-        budget=budget,
-        profile=profile,
-        sets=parse_sets(sets) if sets else None,
-    )
-
-
-def _again(verb: str, name: str, spec: StudySpec, budget: str | None) -> str:
-    """The command that addresses the same store study (e.g. ``roboaux study run NAME --budget B``)."""
-    flags = run_flags(spec.store_name)
-    if budget and "--budget" not in flags:  # --budget as typed, even the file's own
-        flags = f"--budget {budget} {flags}".strip()
-    return f"roboaux study {verb} {name}" + (f" {flags}" if flags else "")
-
-
-def _url(db: str | None) -> str:
-    from roboaux_lab.db import resolve_url
-
-    return resolve_url(db)
-
-
-def _sizes(jobs: list[Any], workers: int, pack: int | None) -> dict[str, int]:
-    from roboaux_lab.runner.memory import pack_sizes
-
-    return pack_sizes(jobs, workers, pack)
-
-
-def _rates(url: str, jobs: list[Any]) -> Any:
-    """Per-env rates measured in the store from these jobs' trained epochs; the table elsewhere."""
-    from roboaux_lab.db import RunStore, StoreError
-    from roboaux_lab.studies.cost import Rates, store_step_seconds
-
-    try:
-        with RunStore(url) as store:
-            measured = store.member_rates([j.hash for j in jobs])
-    except StoreError:  # no database yet: nothing measured
-        measured = {}
-    return Rates({env: store_step_seconds(r.seconds, r.packs, r.member_steps) for env, r in measured.items()})
 
 
 @study_app.command("list")
@@ -164,8 +87,8 @@ def show(
 
     spec = load(name, env, seeds, budget, studies_dir, profile, set_)
     jobs = expand(spec)
-    packs = plan_packs(jobs, _sizes(jobs, workers, pack))
-    Console().print(study_output.show(spec, jobs, estimate(packs, workers, _rates(_url(db), jobs))))
+    packs = plan_packs(jobs, sizes_for(jobs, workers, pack))
+    Console().print(study_output.show(spec, jobs, estimate(packs, workers, store_rates(store_url(db), jobs))))
 
 
 @study_app.command()
@@ -191,10 +114,10 @@ def plan(
     from roboaux_lab.studies.packs import plan_packs
 
     spec = load(name, env, seeds, budget, studies_dir, profile, set_)
-    jobs, url = expand(spec), _url(db)
+    jobs, url = expand(spec), store_url(db)
     store = RunStore(url)
     views = job_views(store, jobs)
-    sizes = _sizes(jobs, workers, pack)
+    sizes = sizes_for(jobs, workers, pack)
     todo = [v.job for v in views if v.runnable(retries)]
     console = Console()
     console.print(f"[bold]{spec.store_name}[/] against {url}")
@@ -205,7 +128,7 @@ def plan(
             "the old version stay in the store under this study"
         )
     console.print(study_output.plan_table(views, retries, [a.label for a in spec.arms]))
-    cost = estimate(plan_packs(todo, sizes), workers, _rates(url, jobs)) if todo else None
+    cost = estimate(plan_packs(todo, sizes), workers, store_rates(url, jobs)) if todo else None
     console.print(study_output.plan_summary(views, retries, cost))
 
 
@@ -250,13 +173,13 @@ def run(
     )  # fmt: skip
     spec = load(name, env, seeds, budget, studies_dir, profile, set_)
     options = RunOptions(workers=workers, pack=pack, runs_dir=runs_dir, max_retries=retries, prune=prune)
-    hint = _again("status", name, spec, budget)
+    hint = again_command("status", name, spec, budget)
     if remote is not None:  # workers elsewhere, started by Dask: commands/remote.py
         from roboaux_lab.commands.remote import run_remote_in_foreground
 
-        run_remote_in_foreground(spec, _url(db), options, remote, Console(), status_hint=hint)
+        run_remote_in_foreground(spec, store_url(db), options, remote, Console(), status_hint=hint)
         return
-    run_in_foreground(spec, _url(db), options, Console(), status_hint=hint)
+    run_in_foreground(spec, store_url(db), options, Console(), status_hint=hint)
 
 
 @study_app.command()
@@ -280,13 +203,13 @@ def submit(
     from roboaux_lab.runner import submit_study
 
     spec = load(name, env, seeds, budget, studies_dir, profile, set_)
-    r = submit_study(spec, _url(db), retries)
+    r = submit_study(spec, store_url(db), retries)
     from roboaux_lab.db.engine import display_name
 
     Console(highlight=False, soft_wrap=True).print(
         f"submitted [bold]{r.study}[/] to {display_name(r.url)}: {r.jobs} jobs, {r.new} new, "
         f"{r.present} already there; {r.runnable} to run; start workers: roboaux worker --db {r.url} "
-        f"--study '{r.study}'; watch: {_again('status', name, spec, budget)}"
+        f"--study '{r.study}'; watch: {again_command('status', name, spec, budget)}"
     )
 
 
@@ -309,14 +232,14 @@ def status(
     from roboaux_lab.runner.jobs import job_views, running
     from roboaux_lab.studies import expand
 
-    spec, url = load(name, env, seeds, budget, studies_dir, profile, set_), _url(db)
+    spec, url = load(name, env, seeds, budget, studies_dir, profile, set_), store_url(db)
     store = RunStore(url)
     views = job_views(store, expand(spec))
     try:
         run = running(store, views)
     except StoreNotFoundError:
         run = []
-    again = _again("run", name, spec, budget)
+    again = again_command("run", name, spec, budget)
     Console().print(study_output.status(spec.store_name, url, views, run, retries, again))
 
 
@@ -339,7 +262,7 @@ def prune_(
     from roboaux_lab.studies import expand
 
     spec = load(name, env, seeds, budget, studies_dir, profile, set_)
-    result = prune_succeeded(job_views(RunStore(_url(db)), expand(spec)), runs_dir)
+    result = prune_succeeded(job_views(RunStore(store_url(db)), expand(spec)), runs_dir)
     Console().print(
         f"pruned the replay of {result.jobs} succeeded jobs: {result.freed_bytes / 2**20:.1f} MiB freed"
     )
