@@ -116,41 +116,45 @@ class PackReplay:
         legacy_range: bool,
         cross_episodes: bool,
         members: slice | None = None,
+        batches: int | None = None,
     ) -> Sample:
         """j uniform over stored transitions (the newest excluded: its s_{t+1} is not stored
         yet), k = j + U{pair_min..pair_max}; a pair is valid when k is stored too and, unless
         ``cross_episodes``, in j's episode. ``legacy_range``: the code's sampletwice,
         j ~ U[1, N - pair_max - 2], so every pair is valid and the newest ~200 never drawn.
         ``members``: the pack rows [a, b) that ``rngs`` belong to (default: every row); the
-        indices are theirs, (b - a, B), and only their generators are consumed.
+        indices are theirs, (b - a, B), and only their generators are consumed. ``batches``: that
+        many batches at once, (batches, b - a, B) each, drawn as by that many calls.
         """
         sl = self._rows(members, len(rngs))
         count, episode = self.count[sl], self.episode[sl]
-        m = len(rngs)
-        u = np.empty((m, 2, batch))
-        for s, rng in enumerate(rngs):  # one draw per member from its own stream: j, then offset
+        m, nb = len(rngs), batches or 1
+        u = np.empty((m, nb, 2, batch))
+        for s, rng in enumerate(rngs):  # per member from its own stream, per batch: j, then offset
             rng.random(out=u[s])
-        n = np.minimum(count, self.capacity)
+        n = np.minimum(count, self.capacity)[:, None, None]
         legacy = legacy_range & (n - pair_max - 2 >= 1)
-        # q[:, 0] -> j, q[:, 1] -> k: both draws in one array, so each step is one numpy call
-        scale = np.empty((m, 2, 1), np.int64)
-        scale[:, 0, 0] = np.where(legacy, n - pair_max - 2, np.maximum(n - 1, 1))  # j's span
-        scale[:, 1, 0] = pair_max - pair_min + 1  # the offsets
+        # q[..., 0, :] -> j, q[..., 1, :] -> k: both draws in one array, one numpy call a step
+        scale = np.empty((m, 1, 2, 1), np.int64)
+        scale[:, :, 0] = np.where(legacy, n - pair_max - 2, np.maximum(n - 1, 1))  # j's span
+        scale[:, :, 1] = pair_max - pair_min + 1  # the offsets
         # floor(u * span) is uniform on {0..span-1}; the minimum guards u * span rounding up to span
         q = (u * scale).astype(np.int64)
         np.minimum(q, scale - 1, out=q)
-        q[:, 0] += np.where(legacy, 1, 0)[:, None]
-        q[:, 1] += q[:, 0] + pair_min
-        last = (n - 2)[:, None]
-        valid = q[:, 1] <= last
-        np.minimum(q[:, 1], np.maximum(last, 0), out=q[:, 1])
-        q += (count - n)[:, None, None]
+        j, k = q[:, :, 0], q[:, :, 1]
+        j += np.where(legacy, 1, 0)
+        k += j + pair_min
+        last = n - 2
+        valid = k <= last
+        np.minimum(k, np.maximum(last, 0), out=k)
+        q += (count[:, None, None] - n)[..., None]
         q %= self.capacity
-        pj, pk = q[:, 0], q[:, 1]
         if not cross_episodes:
-            rows = np.arange(m)[:, None]
-            valid &= episode[rows, pj] == episode[rows, pk]
-        return Sample(pj, pk, valid)
+            flat, rows = episode.reshape(-1), np.arange(m)[:, None, None] * self.capacity
+            valid &= np.take(flat, j + rows) == np.take(flat, k + rows)
+        if batches is None:
+            return Sample(j[:, 0], k[:, 0], valid[:, 0])
+        return Sample(*(np.ascontiguousarray(x.swapaxes(0, 1)) for x in (j, k, valid)))
 
     def _rows(self, members: slice | None, m: int) -> slice:
         """The selected members as a step-1 slice, checked against the number of generators."""
@@ -173,29 +177,29 @@ class PackReplay:
         )
 
     def gather_obs(self, ends: list[np.ndarray], members: slice | None, out: Tensor) -> Tensor:
-        """[s_t, s_{t+1}] of each index array in ``ends`` (physical, (S, B) each), side by side on
-        the batch axis of ``out`` (S, 2 * len(ends) * B, D): one torch gather over the flat rows
-        (no per-part copies, no concatenation), then the terminal observations where an episode
-        ended at t. The values are those of obs[rows, t] and :meth:`next_obs`."""
-        first = self._rows(members, ends[0].shape[0]).start if members is not None else 0
-        m, b = ends[0].shape
+        """[s_t, s_{t+1}] of each index array in ``ends`` (physical, (S, B) or (K, S, B) each),
+        side by side on the batch axis of ``out`` ([K,] S, 2 * len(ends) * B, D): one torch
+        gather over the flat rows (no per-part copies, no concatenation), then the terminal
+        observations where an episode ended at t. The values are obs[rows, t] and :meth:`next_obs`'s."""
+        lead = ends[0].shape[:-2]
+        m, b = ends[0].shape[-2:]
+        first = self._rows(members, m).start if members is not None else 0
         c, d = self.capacity, self.obs.shape[-1]
-        idx = np.empty((m, len(ends), 2, b), np.int64)
+        idx = np.empty((*lead, m, len(ends), 2, b), np.int64)
         for p, t in enumerate(ends):
-            idx[:, p, 0] = t
-            idx[:, p, 1] = t
-        idx[:, :, 1] += 1
-        idx[:, :, 1] %= c
-        base = np.arange(first, first + m, dtype=np.int64) * c
-        idx += base[:, None, None, None]
+            idx[..., p, 0, :] = t
+            idx[..., p, 1, :] = t
+        idx[..., 1, :] += 1
+        idx[..., 1, :] %= c
+        idx += (np.arange(first, first + m, dtype=np.int64) * c)[:, None, None, None]
         flat = torch.from_numpy(self.obs).view(-1, d)
         torch.index_select(flat, 0, torch.from_numpy(idx.reshape(-1)), out=out.view(-1, d))
-        f = self.fidx.reshape(-1)[idx[:, :, 0].reshape(m, -1)]  # (S, parts * B): t's final row
+        f = self.fidx.reshape(-1)[idx[..., 0, :].reshape(*lead, m, -1)]  # t's final row, parts * B
         ended = np.nonzero(f >= 0)
         if len(ended[0]):
-            s, pos = ended
+            *at, s, pos = ended
             dest = (2 * (pos // b) + 1) * b + pos % b  # the s_{t+1} slot of that part
-            out.numpy()[s, dest] = self.final_obs[first + s, f[s, pos]]  # numpy: no index_put
+            out.numpy()[(*at, s, dest)] = self.final_obs[first + s, f[ended]]  # numpy: no index_put
         return out
 
     def next_obs(self, idx: np.ndarray, members: slice | None = None) -> np.ndarray:

@@ -96,3 +96,49 @@ def test_a_slice_must_match_the_generators() -> None:
             cross_episodes=True,
             members=slice(1, 3),
         )
+
+
+@pytest.mark.parametrize("pairs", [False, True])
+def test_batches_drawn_ahead_are_those_one_draw_per_call_gives(pairs: bool) -> None:
+    cfg = tiny(fidelity__pairs_same_episode=True)
+    rp, norm = filled(3, 600)
+    gens = lambda: [np.random.default_rng(20 + s) for s in range(3)]  # noqa: E731
+    one, ahead = gens(), gens()
+    a = CycleBatches(cfg, rp, one, pairs, norm.normaliser(), ahead_bytes=0)
+    b = CycleBatches(cfg, rp, ahead, pairs, norm.normaliser())
+    calls = [("train", 16, None)] * 5 + [("obs", 16, None), ("train", 16, slice(1, 3)), ("train", 64, None)]
+    calls += [("train", 16, None)] * 3 + [("add", 0, None)] + [("train", 16, None)] * 20
+    kept = []
+    for what, n, members in calls:
+        if what == "add":  # a transition stored between calls: what was drawn ahead is stale
+            rp.add(
+                0,
+                np.ones(OBS, np.float32),
+                np.zeros(ACT, np.float32),
+                0.0,
+                np.ones(OBS, np.float32),
+                False,
+                False,
+                9,
+            )
+        elif what == "obs":
+            assert torch.equal(a.observations(n, members), b.observations(n, members))
+        else:
+            x, y = a.train(n, members), b.train(n, members)
+            kept.append((x, y))
+        assert [g.bit_generator.state for g in one] == [g.bit_generator.state for g in ahead]
+    assert b._ahead is not None and len(b._ahead.batches) > 1  # it did draw ahead
+    for x, y in kept:  # every batch as drawn alone, and none overwritten by a later one
+        for f in dataclasses.fields(x):
+            v, w = getattr(x, f.name), getattr(y, f.name)
+            assert (v is None and w is None) or torch.equal(v, w), f.name
+
+
+def test_a_generator_shared_by_two_members_draws_one_batch_per_call() -> None:
+    rp, _ = filled(2, 400)
+    shared, ref = np.random.default_rng(3), np.random.default_rng(3)
+    b = CycleBatches(tiny(), rp, [shared, shared], False, None)
+    a = CycleBatches(tiny(), rp, [ref, ref], False, None, ahead_bytes=0)
+    for _ in range(4):
+        assert torch.equal(a.train(16).obs0, b.train(16).obs0)
+    assert shared.bit_generator.state == ref.bit_generator.state
