@@ -11,9 +11,12 @@ curve has every epoch exactly once. Members whose checkpoints are at different e
 grew by a new seed) train as separate groups, one after another, in this process.
 
 How an attempt ends: succeeded or diverged (from the trainer); interrupted (Ctrl-C, SIGTERM, or
-the store says another worker took over); failed with the traceback (any other exception; the
-store retries it a bounded number of times). A process killed outright is settled by the
-coordinator.
+the store says another worker took over; at the next epoch boundary for ``roboaux worker``'s
+SIGTERM and --stop-after); pruned (its job's stop was requested in the store: at the next epoch
+boundary; its pack mates end interrupted and are claimed again without it); failed with the
+traceback (any other exception; the store retries it a bounded number of times). A process killed
+outright is settled by whoever started it (the pool, or ``roboaux worker``). Every write of an
+attempt carries its claim's lease token, so a worker whose lease was lost writes nothing more.
 """
 
 from __future__ import annotations

@@ -1,8 +1,10 @@
 """The entry point of a worker process, and the messages it sends to the coordinator.
 
-The coordinator spawns (never forks) one process per pack: :func:`worker_main` claims a pack in the
-store under its own pid, trains it (:mod:`roboaux_lab.runner.pack`) and exits, so a segfault or an
-out-of-memory kill loses that pack's current epoch, not the pool. This module imports only the
+The coordinator (or a ``roboaux worker``, :mod:`roboaux_lab.runner.remote`) spawns (never forks)
+one process per pack: :func:`worker_main` claims a pack in the store under its own pid, gives back
+the jobs whose recorded checkpoint it cannot reach (:mod:`roboaux_lab.runner.reach`), trains the
+rest (:mod:`roboaux_lab.runner.pack`) and exits, so a segfault or an out-of-memory kill loses that
+pack's current epoch, not the pool. This module imports only the
 standard library at the top: the thread limits must be in the environment before numpy and torch
 load.
 """
