@@ -1,5 +1,5 @@
-"""Job folders on shared storage: where a claimed job's folder is, and giving back a job whose
-recorded checkpoint this worker cannot reach.
+"""Job folders on shared storage: a runs folder every worker can write, where a claimed job's
+folder is, and giving back a job whose recorded checkpoint this worker cannot reach.
 
 The store records every checkpoint by its absolute path (``artifacts.path``, written by the worker
 that trained it). A job that has one lives in that checkpoint's folder, whichever ``--runs-dir``
@@ -11,6 +11,7 @@ it releases the claim as ``interrupted`` (no retry counted) and leaves the job f
 from __future__ import annotations
 
 import contextlib
+import os
 import socket
 from collections.abc import Sequence
 from pathlib import Path
@@ -18,8 +19,22 @@ from typing import Any
 
 from roboaux_lab.config import RunConfig
 from roboaux_lab.db import AttemptStateError, ClaimedJob, RunStore
+from roboaux_lab.runner.errors import RunnerError
 from roboaux_lab.runner.worker import Released
 from roboaux_lab.train.job_dir import job_dir
+
+
+def check_runs_dir(path: Path) -> Path:
+    """The runs folder, absolute, created and writable, or one line saying why not."""
+    path = Path(path).expanduser().absolute()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".roboaux-write-test-{socket.gethostname()}-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise RunnerError(f"--runs-dir {path} is not writable: {e.strerror or e}; nothing claimed") from None
+    return path
 
 
 def job_folder(runs_dir: Path, claimed: ClaimedJob, cfg: RunConfig) -> Path:

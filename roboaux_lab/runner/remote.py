@@ -39,7 +39,7 @@ from types import FrameType
 from typing import Any
 
 from roboaux_lab.db import RunStore, StoreError
-from roboaux_lab.runner.errors import RunnerError
+from roboaux_lab.runner.reach import check_runs_dir
 from roboaux_lab.runner.settle import settle_exit
 from roboaux_lab.runner.study_jobs import StudyPlan, study_plan
 from roboaux_lab.runner.worker import Claimed, Ended, Released, WorkerTask, worker_main
@@ -82,19 +82,6 @@ class WorkerResult:
 
 
 Say = Callable[[str], None]
-
-
-def check_runs_dir(path: Path) -> Path:
-    """The runs folder, absolute, created and writable, or one line saying why not."""
-    path = Path(path).expanduser().absolute()
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / f".roboaux-write-test-{socket.gethostname()}-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as e:
-        raise RunnerError(f"--runs-dir {path} is not writable: {e.strerror or e}; nothing claimed") from None
-    return path
 
 
 class RemoteWorker:
