@@ -318,11 +318,13 @@ def summarise(
     notes: list[str],
 ) -> dict[str, Any]:
     cycles = a.cycles or jobs[0].config.loop.cycles
-    rates = {t.payload["env"]: t.result["rate"] for t in tasks if t.kind == "raw" and "rate" in t.result}
+    raws = [t.result for t in tasks if t.kind == "raw" and "rate" in t.result]
+    rates = {r["env"]: r["rate"] for r in raws}
+    cpu_rates = {r["env"]: r["cpu_rate"] for r in raws}
     max_steps = {}
     projections: dict[str, Any] = {}
     for pname, packs in packings.items():
-        rows, durations, failed = [], [], []
+        rows, durations, cpu_durations, failed = [], [], [], []
         for pack in packs:
             m = distinct[composition(pack)].result
             if "error" in m:
@@ -330,7 +332,9 @@ def summarise(
                 continue
             max_steps[pack[0].env] = m["max_episode_steps"]
             parts = pack_time(m, pack, cycles)
+            cpu_total = pack_time({**m, **m["cpu"]}, pack, cycles)["total_s"]
             durations.append(parts["total_s"])
+            cpu_durations.append(cpu_total)
             rows.append(
                 {
                     "env": pack[0].env,
@@ -340,6 +344,8 @@ def summarise(
                     "coarse_phases_s": m["steady_phases_s"],
                     "memory_estimate_bytes": pack_bytes(pack),
                     **parts,
+                    "cpu_total_s": cpu_total,
+                    "cpu_share": sum(m["cpu"]["epoch_s"]) / sum(m["epoch_s"]),
                 }
             )
         ok = not failed
@@ -350,11 +356,22 @@ def summarise(
             "seconds": schedule(durations, a.workers) if ok else None,
             # the same packs claimed costliest first (what the runner's plan does to its own)
             "seconds_costliest_first": schedule(sorted(durations, reverse=True), a.workers) if ok else None,
+            "seconds_cpu": schedule(cpu_durations, a.workers) if ok else None,
         }
     phases = {
         t.payload["env"]: {**t.result, "label": t.label.split(" ", 2)[2]} for t in tasks if t.kind == "phases"
     }
-    floor = floor_s(jobs, rates, max_steps, a.workers) if set(rates) >= {j.env for j in jobs} else None
+    complete = set(rates) >= {j.env for j in jobs}
+    floor = floor_s(jobs, rates, max_steps, a.workers) if complete else None
+    floor_cpu = floor_s(jobs, cpu_rates, max_steps, a.workers) if complete else None
+    shares = sorted(r["cpu_share"] for p in projections.values() for r in p["packs"])
+    share = statistics.median(shares) if shares else None
+    if share is not None and share < 0.9:
+        notes.append(
+            f"the probes had a median {share:.2f} of a core while they trained (range {shares[0]:.2f}-"
+            f"{shares[-1]:.2f}; 1.0 = a core each): other work loaded the machine, so the wall times "
+            "overstate a quiet machine's; the CPU-time projections are closer to it. Re-run when quiet"
+        )
     measured = [n for n in (RUNNER, SEED) if projections.get(n, {}).get("seconds") is not None]
     main_name = measured[0] if measured else next(iter(projections))
     if main_name != RUNNER and RUNNER in projections:
@@ -378,6 +395,9 @@ def summarise(
         "raw_rates": rates,
         "max_episode_steps": max_steps,
         "floor_s": floor,
+        "floor_cpu_s": floor_cpu,
+        "cpu_rates": cpu_rates,
+        "cpu_share": share,
         "projections": projections,
         "phases": phases,
         "notes": notes,

@@ -82,6 +82,7 @@ def measure_pack(task: dict[str, Any]) -> dict[str, Any]:
     cfgs = configs(task)
     trainer = PackTrainer(cfgs, MemorySink())
     startup = time.time() - float(task["t_launch"])
+    startup_cpu = time.process_time()  # this process's CPU since it started
     clock = Clock()  # coarse phases of the steady epochs: physics, the rest of the rollout, updates
     env_step = clock.wrap("env step", lambda env, a: env.__class__.step(env, a))
     for env in trainer.envs:
@@ -89,6 +90,7 @@ def measure_pack(task: dict[str, Any]) -> dict[str, Any]:
     rollout = clock.wrap("rollout", trainer._rollout)
     train = clock.wrap("update", trainer._train_cycle)
     epochs: list[float] = []
+    epochs_cpu: list[float] = []
     phases: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="study-ckpt-", dir=task.get("tmp")) as tmp:
         dirs = [Path(tmp) / f"m{i}" for i in range(len(cfgs))]
@@ -97,14 +99,15 @@ def measure_pack(task: dict[str, Any]) -> dict[str, Any]:
             if e == 1:  # from epoch 2 on: steady, phases counted
                 trainer._rollout, trainer._train_cycle = rollout, train  # type: ignore[method-assign]
                 clock.seconds.clear()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             trainer._epoch()
             epochs.append(time.perf_counter() - t0)
+            epochs_cpu.append(time.process_time() - c0)
             if e == n - 2:  # untimed: the first write holds every row so far; later ones one epoch's
                 save_checkpoints(trainer, dirs, trainer.epoch)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         save_checkpoints(trainer, dirs, trainer.epoch)
-        ckpt_s = time.perf_counter() - t0
+        ckpt_s, ckpt_cpu = time.perf_counter() - t0, time.process_time() - c0
     steady = epochs[1:]
     if steady:
         phases = {k: v / len(steady) for k, v in clock.seconds.items()}
@@ -112,9 +115,9 @@ def measure_pack(task: dict[str, Any]) -> dict[str, Any]:
         phases["acting and storing"] = phases.pop("rollout")
         phases["metrics and the rest"] = statistics.mean(steady) - sum(phases.values())
     lp = cfgs[0].loop
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     evals = trainer._evaluate(lp.eval_every) if lp.eval_every else {}
-    eval_s = time.perf_counter() - t0
+    eval_s, eval_cpu = time.perf_counter() - t0, time.process_time() - c0
     torch.set_flush_denormal(False)
     env = trainer.envs[0]
     return {
@@ -123,6 +126,13 @@ def measure_pack(task: dict[str, Any]) -> dict[str, Any]:
         "epoch_s": epochs,
         "checkpoint_s": ckpt_s,
         "eval_s": eval_s,
+        # the same on this process's CPU clock: below the wall times where other work took the core
+        "cpu": {
+            "startup_s": startup_cpu,
+            "epoch_s": epochs_cpu,
+            "checkpoint_s": ckpt_cpu,
+            "eval_s": eval_cpu,
+        },
         "eval_steps": int(sum(sum(lens) for _, lens in evals.values())),
         "eval_episodes": int(sum(len(lens) for _, lens in evals.values())),
         "max_episode_steps": int(getattr(env.spec, "max_episode_steps", None) or 1000),
@@ -139,15 +149,22 @@ def raw_rate(task: dict[str, Any]) -> dict[str, Any]:
     steps = int(task["steps"])
     actions = np.stack([env.action_space.sample() for _ in range(steps)])
     resets = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for a in actions:
         _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
             resets += 1
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     env.close()
-    return {"env": task["env"], "steps": steps, "seconds": seconds, "rate": steps / seconds, "resets": resets}
+    return {
+        "env": task["env"],
+        "steps": steps,
+        "seconds": seconds,
+        "rate": steps / seconds,
+        "cpu_rate": steps / cpu,
+        "resets": resets,
+    }
 
 
 def phases(task: dict[str, Any]) -> dict[str, Any]:

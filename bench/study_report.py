@@ -18,6 +18,7 @@ COLUMNS = (  # (header, width, row key or callable); seconds unless stated
     ("eval pass", 10, "eval_pass_s"),
     ("ckpt", 6, "checkpoint_s"),
     ("pack h", 7, lambda r: r["total_s"] / 3600),
+    ("cpu", 5, "cpu_share"),
 )
 
 
@@ -119,7 +120,8 @@ def report(out: dict[str, Any]) -> None:
             print(f"  NOT measured: {e}")
         print(
             f"projection, {name} packs: {hours(proj['seconds'])} on {st['workers']} workers in claim order, "
-            f"{hours(proj['seconds_costliest_first'])} costliest first (packs' sum {hours(proj['busy_s'])})"
+            f"{hours(proj['seconds_costliest_first'])} costliest first (packs' sum {hours(proj['busy_s'])}); "
+            f"on the probes' CPU clock {hours(proj['seconds_cpu'])}"
         )
     fine, coarse = phase_columns(out)
     if fine:
@@ -135,10 +137,13 @@ def report(out: dict[str, Any]) -> None:
     print(
         "\nraw env.step (uniform random actions, resets included, 1 thread, beside the other probes): "
         + rates
+        + " (on the CPU clock: "
+        + ", ".join(f"{e} {r:,.0f}/s" for e, r in out["cpu_rates"].items())
+        + ")"
     )
     print(
         f"physics floor (every job's env steps incl. full-length evaluation at those rates, over "
-        f"{st['workers']} cores): {hours(out['floor_s'])}"
+        f"{st['workers']} cores): {hours(out['floor_s'])} (CPU clock: {hours(out['floor_cpu_s'])})"
     )
     main = out["projections"][out["main"]]["packs"]
     calib = ", ".join(f'"{e}": {s:.2f}' for e, s in member_epoch_seconds(main).items())
@@ -157,3 +162,10 @@ def report(out: dict[str, Any]) -> None:
     )
     for note in out["notes"]:
         print(f"note: {note}")
+    summary = [
+        f"{n} {hours(p['seconds'])} (CPU clock {hours(p['seconds_cpu'])})"
+        for n, p in out["projections"].items()
+    ]
+    runner, seed = (out["projections"].get(k, {}).get("seconds") for k in ("runner", "seed-only"))
+    ratio = f"; runner / seed-only = {runner / seed:.2f}" if runner and seed else ""
+    print(f"\nsummary: {', '.join(summary)}; physics floor {hours(out['floor_s'])}{ratio}")
