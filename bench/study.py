@@ -332,7 +332,8 @@ def summarise(
                 continue
             max_steps[pack[0].env] = m["max_episode_steps"]
             parts = pack_time(m, pack, cycles)
-            cpu_total = pack_time({**m, **m["cpu"]}, pack, cycles)["total_s"]
+            cpu_parts = pack_time({**m, **m["cpu"]}, pack, cycles)
+            cpu_total = cpu_parts["total_s"]
             durations.append(parts["total_s"])
             cpu_durations.append(cpu_total)
             rows.append(
@@ -345,6 +346,7 @@ def summarise(
                     "memory_estimate_bytes": pack_bytes(pack),
                     **parts,
                     "cpu_total_s": cpu_total,
+                    "cpu_startup_s": cpu_parts["startup_s"],
                     "cpu_share": sum(m["cpu"]["epoch_s"]) / sum(m["epoch_s"]),
                 }
             )

@@ -56,13 +56,13 @@ def hours(seconds: float | None) -> str:
     return "n/a" if seconds is None else f"{seconds / 3600:.1f} h"
 
 
-def member_epoch_seconds(rows: list[dict[str, Any]]) -> dict[str, float]:
+def member_epoch_seconds(rows: list[dict[str, Any]], clock: str = "") -> dict[str, float]:
     """Per env: a member-epoch's seconds in these packs, evaluation and checkpoints included,
-    start-up left out (studies.cost.MEMBER_EPOCH_S's unit)."""
+    start-up left out (studies.cost.MEMBER_EPOCH_S's unit); ``clock`` "cpu_": the CPU clock's."""
     spent: dict[str, float] = {}
     member_epochs: dict[str, int] = {}
     for r in rows:
-        spent[r["env"]] = spent.get(r["env"], 0.0) + r["total_s"] - r["startup_s"]
+        spent[r["env"]] = spent.get(r["env"], 0.0) + r[f"{clock}total_s"] - r[f"{clock}startup_s"]
         member_epochs[r["env"]] = member_epochs.get(r["env"], 0) + r["members"] * r["epochs"]
     return {e: spent[e] / member_epochs[e] for e in spent}
 
@@ -146,10 +146,12 @@ def report(out: dict[str, Any]) -> None:
         f"{st['workers']} cores): {hours(out['floor_s'])} (CPU clock: {hours(out['floor_cpu_s'])})"
     )
     main = out["projections"][out["main"]]["packs"]
-    calib = ", ".join(f'"{e}": {s:.2f}' for e, s in member_epoch_seconds(main).items())
-    print(
-        f"seconds per member-epoch ({out['main']} packs, eval and checkpoints in, start-up out): {{{calib}}}"
-    )
+    for clock, what in (("", "wall"), ("cpu_", "CPU clock")):
+        calib = ", ".join(f'"{e}": {v:.2f}' for e, v in member_epoch_seconds(main, clock).items())
+        print(
+            f"seconds per member-epoch, {what} ({out['main']} packs; eval, checkpoints in, start-up out): "
+            f"{{{calib}}}"
+        )
     largest: dict[str, dict[str, Any]] = {}
     for r in main:
         if r["members"] > largest.get(r["env"], {"members": 0})["members"]:
