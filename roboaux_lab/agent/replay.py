@@ -87,13 +87,12 @@ class PackReplay:
     ) -> None:
         """:meth:`add` for one step of several distinct members at once (row r is member members[r])."""
         i = self.count[members] % self.capacity
-        self.obs[members, i], self.act[members, i], self.rew[members, i] = obs, act, rew
-        self.term[members, i], self.trunc[members, i], self.episode[members, i] = (
-            terminated,
-            truncated,
-            episode,
-        )
-        self.fidx[members, i] = -1
+        if len(members) == len(self.count) and (i == i[0]).all() and (np.diff(members) > 0).all():
+            at: tuple[slice, int] | tuple[np.ndarray, np.ndarray] = (slice(None), int(i[0]))  # a column
+        else:
+            at = (members, i)
+        self.obs[at], self.act[at], self.rew[at] = obs, act, rew
+        self.term[at], self.trunc[at], self.episode[at], self.fidx[at] = terminated, truncated, episode, -1
         for r in np.flatnonzero(terminated | truncated):
             s = members[r]
             f = int(self.final_count[s] % self.capacity)

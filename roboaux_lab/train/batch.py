@@ -20,9 +20,12 @@ from roboaux_lab.agent.obs_norm import normalise_
 from roboaux_lab.agent.replay import PackReplay, done_flags
 from roboaux_lab.config import RunConfig
 
-AHEAD_BYTES = 1 << 20
-"""Batches drawn ahead at once fill at most this much observation tensor (a cache's worth)."""
+AHEAD_BYTES = 4 << 20
+"""Batches drawn ahead at once fill at most this much observation tensor."""
 AHEAD_MAX = 16
+AHEAD_BATCH_MAX = 1 << 20
+"""A batch with this much observation tensor or more is drawn alone: its fixed overhead is small
+beside its copies (Humanoid-v5, a pack of 3 with pairs: 4 ahead were no faster)."""
 
 
 @dataclass
@@ -72,7 +75,9 @@ class CycleBatches:
         sl = slice(None) if members is None else members
         rngs = self.rngs[sl]
         per_batch = len(rngs) * (4 if self.pairs else 2) * batch_size * self.replay.obs.shape[-1] * 4
-        ahead = min(AHEAD_MAX, self.ahead_bytes // max(per_batch, 1)) if self._skips else 1
+        ahead = min(AHEAD_MAX, self.ahead_bytes // max(per_batch, 1))
+        if not self._skips or per_batch >= AHEAD_BATCH_MAX:
+            ahead = 1
         if ahead <= 1:
             self._ahead = None  # the generators are where the calls so far leave them
             return self._draw(batch_size, members, None)[0]
