@@ -124,3 +124,20 @@ def test_gather_obs_is_each_part_s_t_then_s_t1_side_by_side(members: slice | Non
         [rp.obs[rows, j], rp.next_obs(j, members), rp.obs[rows, k], rp.next_obs(k, members)], 1
     )
     np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("order", [[0, 1, 2], [2, 0], [1, 0, 2]])
+def test_add_many_stores_what_add_stores_member_by_member(order: list[int]) -> None:
+    one, many = PackReplay(3, 8, 2, 1), PackReplay(3, 8, 2, 1)
+    g = np.random.default_rng(0)
+    for t in range(20):  # past the ring's end; member 1 sometimes skipped, so positions differ
+        members = np.array(order if t % 3 else [0, 1, 2])
+        obs, nxt = g.normal(size=(len(members), 2)).astype(np.float32), g.normal(size=(len(members), 2))
+        act, rew = g.normal(size=(len(members), 1)).astype(np.float32), g.normal(size=len(members))
+        term, trunc, ep = g.random(len(members)) < 0.2, g.random(len(members)) < 0.2, np.full(len(members), t)
+        many.add_many(members, obs, act, rew.astype(np.float32), nxt.astype(np.float32), term, trunc, ep)
+        for r, s in enumerate(members):
+            rr, nr = float(np.float32(rew[r])), nxt[r].astype(np.float32)
+            one.add(int(s), obs[r], act[r], rr, nr, bool(term[r]), bool(trunc[r]), int(ep[r]))
+    for k, v in vars(one).items():
+        np.testing.assert_array_equal(getattr(many, k), v, err_msg=k)
