@@ -29,7 +29,7 @@ class PackObsNorm:
     def update_many(self, members: np.ndarray, obs: np.ndarray) -> None:
         """:meth:`update` for distinct members at once, row r of obs (float32) for members[r]."""
         sq = np.square(obs, dtype=np.float64)
-        if len(members) == len(self.sum) and (np.diff(members) > 0).all():  # every member, in order
+        if members.tobytes() == np.arange(len(self.sum)).tobytes():  # every member, in order
             self.sum += obs  # in place: the same sums as the indexed form, one pass each
             self.sumsq += sq
             self.count += 1.0

@@ -87,7 +87,8 @@ class PackReplay:
     ) -> None:
         """:meth:`add` for one step of several distinct members at once (row r is member members[r])."""
         i = self.count[members] % self.capacity
-        if len(members) == len(self.count) and (i == i[0]).all() and (np.diff(members) > 0).all():
+        everyone = members.tobytes() == np.arange(len(self.count)).tobytes()  # cheaper than np ops
+        if everyone and len(set(i.tolist())) == 1:
             at: tuple[slice, int] | tuple[np.ndarray, np.ndarray] = (slice(None), int(i[0]))  # a column
         else:
             at = (members, i)
