@@ -342,12 +342,14 @@ def variants(s: int) -> list[tuple[str, str, str]]:
     return out
 
 
-def run(rounds: int, epochs: int, cycles: int, raw_steps: int, tmp: Path) -> dict[str, Any]:
+def run(
+    rounds: int, epochs: int, cycles: int, raw_steps: int, tmp: Path, sizes: tuple[int, ...] = PACK_SIZES
+) -> dict[str, Any]:
     total_epochs = 1 + rounds * epochs
     epoch_steps = cycles * make_config(budget="full").loop.rollout_steps
     configs: dict[tuple[int, str], Config] = {}
     benches: dict[tuple[int, str], RoboauxBench | SB3Bench | WholeEpochBench] = {}
-    for s in PACK_SIZES:
+    for s in sizes:
         for row, aux, ops in variants(s):
             configs[s, row] = Config(row, s, AUX_SETS[aux])
             benches[s, row] = RoboauxBench(s, AUX_SETS[aux], cycles, total_epochs, ops, row.split()[0])
@@ -360,7 +362,7 @@ def run(rounds: int, epochs: int, cycles: int, raw_steps: int, tmp: Path) -> dic
     # One round: raw env rate, then per pack size SB3 followed by that size's rows on both paths
     # (S = 1: the whole-epoch row first, beside SB3).
     plan: list[tuple[int, str] | None] = []
-    for s in PACK_SIZES:
+    for s in sizes:
         plan.append(None)
         plan += [(1, WHOLE)] if s == 1 else []
         plan += [(s, row) for row, _, _ in variants(s)]
@@ -415,6 +417,8 @@ def summarise(res: dict[str, Any], meta: dict[str, Any], settings: dict[str, Any
         )
     targets = []
     for s, name, need in TARGETS:
+        if (s, f"manual {name}") not in res["configs"]:  # --sizes left that pack size out
+            continue
         pm = res["configs"][s, f"manual {name}"].median()
         bound = raw / s / base
         targets.append(
@@ -431,6 +435,50 @@ def summarise(res: dict[str, Any], meta: dict[str, Any], settings: dict[str, Any
                 "per_member_reachable": bound >= need,
             }
         )
+    whole: dict[str, float] = {}
+    if (1, WHOLE) in res["configs"]:
+        whole = _whole_epochs(res, base, raw, targets)
+    med = {key: cfg.median() for key, cfg in res["configs"].items()}
+    fs, faux, fname = FALLBACK
+    fused_over_torch = {
+        bp: med[fs, f"{bp} {faux}"] / med[fs, f"{bp} {fname}"] for bp in PATHS if (fs, f"{bp} {fname}") in med
+    }
+    ds, daux, bar = DECISION
+    decision: dict[str, Any] = {}
+    if (ds, f"autograd {daux}") in med:
+        ratio = med[ds, f"autograd {daux}"] / med[ds, f"manual {daux}"]
+        paths = {  # autograd over manual, per pack size and aux set both paths ran
+            f"S={s} {name}": med[s, f"autograd {name}"] / med[s, f"manual {name}"]
+            for s in PACK_SIZES
+            for name in PATHS["autograd"]
+            if (s, f"autograd {name}") in med
+        }
+        decision = {
+            "row": f"S={ds} {daux}",
+            "autograd_over_manual": ratio,
+            "bar": bar,
+            "delete_manual": ratio >= bar,
+            "autograd_over_manual_all": paths,
+        }
+    return {
+        "machine": meta,
+        "settings": settings,
+        "fused_over_torch_ops": fused_over_torch,
+        "decision": decision,
+        "whole_epochs": whole,
+        "sb3_kwargs": {k: str(v) for k, v in SB3_KWARGS.items()},
+        "sb3_differences": list(SB3_DIFFERENCES),
+        "raw_env_steps_per_s": raw,
+        "raw_env_samples": res["raw"],
+        "rows": rows,
+        "targets": targets,
+    }
+
+
+def _whole_epochs(
+    res: dict[str, Any], base: float, raw: float, targets: list[dict[str, Any]]
+) -> dict[str, float]:
+    """The whole-epoch row's target (appended to ``targets``) and where its time went."""
     w = res["configs"][1, WHOLE]
     targets.append(
         {
@@ -447,40 +495,10 @@ def summarise(res: dict[str, Any], meta: dict[str, Any], settings: dict[str, Any
         }
     )
     spent = sum(x.seconds for x in w.samples)
-    whole = {
+    return {
         "eval_share": sum(x.eval_seconds for x in w.samples) / spent,
         "checkpoint_share": sum(x.checkpoint_seconds for x in w.samples) / spent,
         "over_training_only": w.median() / res["configs"][1, "manual none"].median(),
-    }
-    fs, faux, fname = FALLBACK
-    med = {key: cfg.median() for key, cfg in res["configs"].items()}
-    fused_over_torch = {bp: med[fs, f"{bp} {faux}"] / med[fs, f"{bp} {fname}"] for bp in PATHS}
-    ds, daux, bar = DECISION
-    ratio = med[ds, f"autograd {daux}"] / med[ds, f"manual {daux}"]
-    paths = {  # autograd over manual, per pack size and aux set both paths ran
-        f"S={s} {name}": med[s, f"autograd {name}"] / med[s, f"manual {name}"]
-        for s in PACK_SIZES
-        for name in PATHS["autograd"]
-    }
-    decision = {
-        "row": f"S={ds} {daux}",
-        "autograd_over_manual": ratio,
-        "bar": bar,
-        "delete_manual": ratio >= bar,
-        "autograd_over_manual_all": paths,
-    }
-    return {
-        "machine": meta,
-        "settings": settings,
-        "fused_over_torch_ops": fused_over_torch,
-        "decision": decision,
-        "whole_epochs": whole,
-        "sb3_kwargs": {k: str(v) for k, v in SB3_KWARGS.items()},
-        "sb3_differences": list(SB3_DIFFERENCES),
-        "raw_env_steps_per_s": raw,
-        "raw_env_samples": res["raw"],
-        "rows": rows,
-        "targets": targets,
     }
 
 
@@ -519,32 +537,35 @@ def report(out: dict[str, Any]) -> None:
     print(f"\nraw {ENV_ID} env.step (pre-drawn random actions, no policy, no training): {raw:,.0f} steps/s")
     print(
         "per-member upper bound = raw / S (ignoring all training): "
-        + ", ".join(f"S={s}: {raw / s:,.0f}/s = {raw / s / base:.2f}x SB3" for s in PACK_SIZES)
+        + ", ".join(f"S={s}: {raw / s:,.0f}/s = {raw / s / base:.2f}x SB3" for s in st["sizes"])
     )
-    fs, faux, fname = FALLBACK
-    loaded = "loaded" if kernels.library() is not None else "NOT loaded: every row used torch ops"
-    ratios = ", ".join(f"{bp} {x:.2f}x" for bp, x in out["fused_over_torch_ops"].items())
-    print(
-        f"fused C kernels vs the torch ops of a machine without a compiler (S={fs}, {faux}): "
-        f"{ratios} (the '{fname}' rows above; kernels {loaded})"
-    )
+    if out["fused_over_torch_ops"]:
+        fs, faux, fname = FALLBACK
+        loaded = "loaded" if kernels.library() is not None else "NOT loaded: every row used torch ops"
+        ratios = ", ".join(f"{bp} {x:.2f}x" for bp, x in out["fused_over_torch_ops"].items())
+        print(
+            f"fused C kernels vs the torch ops of a machine without a compiler (S={fs}, {faux}): "
+            f"{ratios} (the '{fname}' rows above; kernels {loaded})"
+        )
     d = out["decision"]
-    print(
-        "autograd / manual, aggregate: "
-        + ", ".join(f"{k} {v:.2f}" for k, v in d["autograd_over_manual_all"].items())
-    )
-    verdict = "delete the manual path" if d["delete_manual"] else "keep the manual path"
-    print(
-        f"decision rule (issue 10): autograd / manual on {d['row']} = {d['autograd_over_manual']:.2f}, "
-        f"{'>=' if d['delete_manual'] else '<'} {d['bar']:.2f}: {verdict}"
-    )
+    if d:
+        print(
+            "autograd / manual, aggregate: "
+            + ", ".join(f"{k} {v:.2f}" for k, v in d["autograd_over_manual_all"].items())
+        )
+        verdict = "delete the manual path" if d["delete_manual"] else "keep the manual path"
+        print(
+            f"decision rule (issue 10): autograd / manual on {d['row']} = {d['autograd_over_manual']:.2f}, "
+            f"{'>=' if d['delete_manual'] else '<'} {d['bar']:.2f}: {verdict}"
+        )
     w = out["whole_epochs"]
-    print(
-        f"whole epochs (S=1, no aux; every 10th evaluates 3 episodes, a checkpoint after each, into a "
-        f"temporary workdir; eval steps not counted): evaluation {100 * w['eval_share']:.1f}% and "
-        f"checkpoints {100 * w['checkpoint_share']:.1f}% of the time; {w['over_training_only']:.2f}x "
-        "the training-only rate of 'manual none' S=1"
-    )
+    if w:
+        print(
+            f"whole epochs (S=1, no aux; every 10th evaluates 3 episodes, a checkpoint after each, into a "
+            f"temporary workdir; eval steps not counted): evaluation {100 * w['eval_share']:.1f}% and "
+            f"checkpoints {100 * w['checkpoint_share']:.1f}% of the time; {w['over_training_only']:.2f}x "
+            "the training-only rate of 'manual none' S=1"
+        )
     print("\ntargets (ratio per member | aggregate = S x per member):")
     for t in out["targets"]:
         ok = {True: "MET", False: "not met"}
@@ -580,7 +601,7 @@ def report(out: dict[str, Any]) -> None:
         print(f"  - {d}")
     print(
         "roboaux: full budget, thesis profile, continuous normaliser, per-epoch diagnostics on (defaults); "
-        "eval off."
+        "eval off (the whole-epochs row: the config's own schedule, with checkpoints)."
     )
     print("Compare only numbers from one run: the machine is shared and drifts by up to 1.4x within an hour.")
 
@@ -597,6 +618,10 @@ def main(argv: list[str] | None = None) -> int:
         help="check the script works: 1 round, 1 timed epoch of 7 cycles, short raw-env run",
     )
     p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON")
+    p.add_argument(
+        "--sizes", type=int, nargs="+", default=list(PACK_SIZES), choices=PACK_SIZES,
+        help="pack sizes to measure (default 1 3 8; the targets and rules of the others are left out)",
+    )  # fmt: skip
     a = p.parse_args(argv)
     cycles = make_config(budget="full").loop.cycles
     warmup = make_config(budget="full").loop.warmup_cycles
@@ -616,11 +641,12 @@ def main(argv: list[str] | None = None) -> int:
         "cycles": cycles,
         "raw_env_steps": raw_steps,
         "quick": a.quick,
+        "sizes": sorted(set(a.sizes)),
     }
     meta = machine_info()
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="roboaux-bench-") as tmp:
-        res = run(a.rounds, a.epochs, cycles, raw_steps, Path(tmp))
+        res = run(a.rounds, a.epochs, cycles, raw_steps, Path(tmp), tuple(settings["sizes"]))
     meta["loadavg_end"] = os.getloadavg()
     meta["wall_s"] = time.perf_counter() - t0
     out = summarise(res, meta, settings)
