@@ -11,9 +11,9 @@ from __future__ import annotations
 from roboaux_lab.runner.errors import RunnerError
 from roboaux_lab.runner.jobs import JobView, job_views
 from roboaux_lab.runner.memory import pack_sizes
-from roboaux_lab.runner.options import RunEvents, RunOptions
+from roboaux_lab.runner.options import RunEvents, RunOptions, WorkerOptions, WorkerResult
 from roboaux_lab.runner.prune import prune_replay, prune_succeeded
-from roboaux_lab.runner.remote import WorkerOptions, WorkerResult, run_worker
+from roboaux_lab.runner.remote import run_worker
 from roboaux_lab.runner.run import RunResult, SubmitResult, prepare_study, run_study, submit_study
 
 __all__ = [

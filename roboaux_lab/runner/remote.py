@@ -33,53 +33,17 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from pathlib import Path
 from types import FrameType
 from typing import Any
 
 from roboaux_lab.db import RunStore, StoreError
+from roboaux_lab.runner.errors import RunnerError
+from roboaux_lab.runner.options import WorkerOptions, WorkerResult
+from roboaux_lab.runner.pool import EARLY_DEATHS
 from roboaux_lab.runner.reach import check_runs_dir
-from roboaux_lab.runner.settle import settle_exit
+from roboaux_lab.runner.settle import describe_exit, settle_exit
 from roboaux_lab.runner.study_jobs import StudyPlan, study_plan
 from roboaux_lab.runner.worker import Claimed, Ended, Released, WorkerTask, worker_main
-
-
-@dataclass(frozen=True, slots=True)
-class WorkerOptions:
-    url: str
-    runs_dir: Path = Path("runner")
-    study: str | None = None
-    """Only this study (its store name); None: any study with runnable jobs, oldest first."""
-    max_jobs: int | None = None
-    idle_exit_s: float | None = None
-    """Exit after this long with nothing to claim; None: wait for work forever."""
-    stop_after_s: float | None = None
-    label: str = "worker"
-    host: str | None = None
-    """The host name recorded on attempts (default this machine's; give one where names collide)."""
-    workers: int = 1
-    """Workers sharing a study: packs are cut so each gets a share (runner/memory.py)."""
-    host_workers: int | None = None
-    """Workers sharing this host's memory (default ``workers``)."""
-    pack: int | None = None
-    max_retries: int = 2
-    heartbeat_s: float = 5.0
-    stale_s: float = 60.0
-    """A running attempt whose heartbeat is older than this (on the database's clock) is reaped."""
-    poll_s: float = 5.0
-    """How often an idle worker looks for work."""
-    prune: bool = False
-
-
-@dataclass
-class WorkerResult:
-    jobs: int = 0
-    """Jobs whose attempts ended under this worker (any state)."""
-    packs: int = 0
-    reason: str = ""
-    released: set[str] = field(default_factory=set)
-
 
 Say = Callable[[str], None]
 
@@ -104,6 +68,7 @@ class RemoteWorker:
         self.stopping = False
         """SIGTERM: let the pack stop at its epoch boundary, then exit."""
         self.child: Any = None
+        self.early_deaths = 0
 
     # --- the loop -----------------------------------------------------------------------------
 
@@ -224,10 +189,23 @@ class RemoteWorker:
             if settled is not None:
                 self.say(f"{settled[0]}: {plan.label(h)}: {settled[1]}")
         if not claimed:
+            self._early_death(code)
             return False
+        self.early_deaths = 0
         self.result.packs += 1
         self.result.jobs += len(claimed)
         return True
+
+    def _early_death(self, code: int) -> None:
+        """A child that dies before it claims anything, again and again, is a broken install."""
+        if code == 0 or self.stopping:
+            return
+        self.early_deaths += 1
+        if self.early_deaths >= EARLY_DEATHS:
+            raise RunnerError(
+                f"{EARLY_DEATHS} pack processes in a row {describe_exit(code)} before claiming a job; "
+                f"see their output above"
+            )
 
     def _interrupt(self, child: Any, queue: Any, plan: StudyPlan, claimed: dict[int, str]) -> None:
         """Ctrl-C: the child got it too and records its attempts interrupted; settle what it left."""
