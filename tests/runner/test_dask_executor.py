@@ -33,7 +33,7 @@ LEASE = RunOptions(workers=2, heartbeat_s=0.5, stale_s=4.0, reap_every_s=1.0)
 @pytest.fixture
 def cluster() -> Iterator[object]:
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0"
     ) as c:
         yield c
 

@@ -69,13 +69,16 @@ def test_sqlite_with_dask_workers_on_other_hosts_is_refused() -> None:
         check_hosts_local({"tcp://127.0.0.1:1": "here", "tcp://10.0.0.7:2": "node7"}, "here")
 
 
-def test_a_slot_runs_the_cli_in_a_subprocess_and_returns_its_exit_and_output() -> None:
-    out = run_slot(WorkerSlot(("--version",), "no-such-event"))
+def test_a_slot_runs_the_cli_in_a_subprocess_and_returns_its_exit_and_output(tmp_path: Path) -> None:
+    out = run_slot(WorkerSlot(("--version",), "no-such-event", log_dir=str(tmp_path / "workers")))
     assert (out.code, out.stopped) == (0, False)
     assert out.pid is not None and out.pid != os.getpid()
     assert out.tail.strip() == __version__
-    bad = run_slot(WorkerSlot(("no-such-command",), "no-such-event"))
+    assert out.log is not None and Path(out.log).parent == tmp_path / "workers"
+    assert Path(out.log).read_text().strip() == __version__  # its whole output, kept in the runs folder
+    bad = run_slot(WorkerSlot(("no-such-command",), "no-such-event", log_dir=str(tmp_path / "workers")))
     assert bad.code not in (0, None) and "no-such-command" in bad.tail
+    assert len(list((tmp_path / "workers").iterdir())) == 2
 
 
 def test_a_slot_refuses_a_sqlite_store_on_another_host_and_a_passed_deadline() -> None:

@@ -11,6 +11,7 @@ the same command again (with a new scheduler) goes on from there.
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import time
 import uuid
@@ -33,6 +34,7 @@ from roboaux_lab.runner.jobs import JobView, runnable_packs
 from roboaux_lab.runner.memory import pack_sizes
 from roboaux_lab.runner.options import NoEvents, RunEvents, RunOptions
 from roboaux_lab.runner.run import RunResult, check_run, prepare_study
+from roboaux_lab.runner.run import _sigterm_as_interrupt as sigterm_as_interrupt
 from roboaux_lab.studies.spec import StudySpec
 
 EARLY_EXITS = 3
@@ -103,11 +105,13 @@ class DaskRun:
                 f"roboaux-stop-{uuid.uuid4().hex}",
                 sqlite_host=self.here if self.sqlite else None,
                 deadline_s=self.deadline_s,
+                log_dir=str(Path(options.runs_dir).absolute() / "workers"),
                 command=self.remote.worker_command,
             )
             sizes = pack_sizes(jobs, options.workers, options.pack)
             watch = StoreWatch(store, spec.store_name, jobs, events or NoEvents())
-            views = _Slots(self.client, slot, options, self.remote, watch, sizes, self.address).run()
+            with sigterm_as_interrupt():  # kill or a service manager stops it like Ctrl-C
+                views = _Slots(self.client, slot, options, self.remote, watch, sizes, self.address).run()
             return RunResult(spec.store_name, tuple(views), sizes)
         finally:
             store.close()
@@ -193,6 +197,8 @@ class _Slots:
             return self.watch.update()
         except KeyboardInterrupt:
             self._stop()
+            with contextlib.suppress(Exception):
+                self.watch.update()  # the slots' interrupted jobs, as the local pool shows them
             raise
         except (OSError, TimeoutError) as exc:
             raise self._lost(str(exc) or type(exc).__name__) from None

@@ -13,14 +13,17 @@ from __future__ import annotations
 import collections
 import contextlib
 import os
+import secrets
 import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 TAIL_LINES = 20
@@ -53,6 +56,8 @@ class WorkerSlot:
     """A SQLite store: the only host its workers may run on (the submitter's)."""
     deadline_s: float | None = None
     """Stop this many seconds after the Dask worker process started (a batch job's walltime)."""
+    log_dir: str | None = None
+    """Where each slot's output file goes (the runs folder's ``workers/``); None: a temp folder."""
     command: tuple[str, ...] = ()
     """What runs ``args`` (default: this Python's ``-m roboaux_lab``), e.g. a container's ``roboaux``."""
 
@@ -68,6 +73,8 @@ class SlotExit:
     """Its last lines of output, or why none was started."""
     stopped: bool = False
     """The submitter asked it to stop."""
+    log: str | None = None
+    """The file holding its whole output."""
 
 
 def run_slot(slot: WorkerSlot) -> SlotExit:
@@ -87,16 +94,35 @@ def run_slot(slot: WorkerSlot) -> SlotExit:
         command[0] = shutil.which(command[0]) or command[0]  # execv takes a path
     argv = [sys.executable, "-c", GUARD, str(os.getpid()), *command, *args]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    tail: collections.deque[str] = collections.deque(maxlen=TAIL_LINES)
-    reader = threading.Thread(target=_forward, args=(proc, tail), daemon=True)
-    reader.start()
+    # Its output goes to a file, never a pipe: a pipe would break with a dead Dask worker and take
+    # the worker's clean stop down with it.
+    log = _log_path(slot.log_dir, host)
+    with log.open("ab") as out:
+        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, env=env)
+    done = threading.Event()
+    forward = threading.Thread(target=_forward, args=(log, proc.pid, done), daemon=True)
+    forward.start()
     stopped = _wait(proc, slot.stop_event)
-    reader.join(timeout=5.0)
-    return SlotExit(host, proc.pid, proc.returncode, "".join(tail), stopped)
+    done.set()
+    forward.join(timeout=5.0)
+    return SlotExit(host, proc.pid, proc.returncode, _tail(log), stopped, str(log))
 
 
-def _wait(proc: subprocess.Popen[str], stop_event: str) -> bool:
+def _log_path(folder: str | None, host: str) -> Path:
+    """A new file for one slot's output: ``folder`` (the runs folder's ``workers/``), else a temp dir."""
+    name = f"{host}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}.log"
+    for where in ([Path(folder)] if folder else []) + [Path(tempfile.gettempdir()) / "roboaux-workers"]:
+        try:
+            where.mkdir(parents=True, exist_ok=True)
+            path = where / name
+            path.touch()
+            return path
+        except OSError:
+            continue
+    raise OSError(f"no folder for the worker's output ({folder})")
+
+
+def _wait(proc: subprocess.Popen[Any], stop_event: str) -> bool:
     """Wait for the worker to exit; SIGTERM it (a clean stop) once the stop event is set."""
     event = _event(stop_event)
     stopped = False
@@ -140,15 +166,28 @@ def _event(name: str) -> Any:
         return None
 
 
-def _forward(proc: subprocess.Popen[str], tail: collections.deque[str]) -> None:
-    """Each line of the worker's output to the Dask worker's stdout, the last ones kept."""
-    assert proc.stdout is not None
-    prefix = f"[roboaux worker {proc.pid}] "
-    for line in proc.stdout:
-        tail.append(line)
-        with contextlib.suppress(OSError, ValueError):
-            sys.stdout.write(prefix + line)
-            sys.stdout.flush()
+def _forward(log: Path, pid: int, done: threading.Event) -> None:
+    """Copy the worker's output, line by line, to the Dask worker's stdout until it exited."""
+    prefix = f"[roboaux worker {pid}] "
+    with log.open(errors="replace") as f:
+        while True:
+            line = f.readline()
+            if line:
+                with contextlib.suppress(OSError, ValueError):
+                    sys.stdout.write(prefix + line)
+                    sys.stdout.flush()
+            elif done.is_set():
+                return
+            else:
+                time.sleep(0.2)
+
+
+def _tail(log: Path) -> str:
+    try:
+        with log.open(errors="replace") as f:
+            return "".join(collections.deque(f, maxlen=TAIL_LINES))
+    except OSError:
+        return ""
 
 
 def _process_age_s() -> float:
