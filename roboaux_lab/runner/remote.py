@@ -37,6 +37,7 @@ from types import FrameType
 from typing import Any
 
 from roboaux_lab.db import RunStore, StoreError
+from roboaux_lab.db.engine import display_name
 from roboaux_lab.runner.errors import RunnerError
 from roboaux_lab.runner.options import WorkerOptions, WorkerResult
 from roboaux_lab.runner.pool import EARLY_DEATHS
@@ -75,8 +76,8 @@ class RemoteWorker:
     def run(self) -> WorkerResult:
         which = f"study {self.opts.study}" if self.opts.study else "any study"
         self.say(
-            f"worker {self.opts.label} (pid {os.getpid()} on {self.host}): store {self.store}, "
-            f"job folders in {self.runs_dir}; {which}"
+            f"worker {self.opts.label} (pid {os.getpid()} on {self.host}): store "
+            f"{display_name(self.store.url)}, job folders in {self.runs_dir}; {which}"
         )
         queue = self.ctx.Queue()
         idle_since: float | None = None
