@@ -84,14 +84,17 @@ def run(
     name: Name,
     trials: Annotated[int | None, typer.Option(help="Trials in all (default: the sweep's `trials`).")] = None,
     budget: Budget = None,
-    workers: Annotated[int, typer.Option(help="Trials in flight at once, each on one worker process.")] = 2,
+    workers: Annotated[
+        int, typer.Option(help="Local `roboaux worker` processes pulling the sweep's jobs; trials in flight.")
+    ] = 2,
     db: Db = None,
     runs_dir: RunsDir = Path("runner"),
     retries: Annotated[int, typer.Option(help="Retries of a failed job (the runner's, not Optuna's).")] = 2,
     executor: Annotated[
         str,
         typer.Option(
-            help="pool: the local runner; fake: synthetic curves, no training (demos).", hidden=True
+            help="pool: local `roboaux worker` processes; fake: synthetic curves, no training (demos).",
+            hidden=True,
         ),
     ] = "pool",
     poll: Annotated[float, typer.Option(help="Seconds between looks at the store.", hidden=True)] = 2.0,
@@ -109,7 +112,7 @@ def run(
     spec, url = load(name, budget, studies_dir), _url(db)
     _quiet_optuna()
     console = Console(highlight=False)
-    ex = _executor(executor, spec, url, runs_dir, retries)
+    ex = _executor(executor, spec, url, runs_dir, retries, workers, poll)
     lines = tune_output.TrialLines(console)
     tuner = Tuner(spec, url, ex, trials=trials, parallel=workers, poll_s=poll, events=lines)
     try:
@@ -120,7 +123,9 @@ def run(
     console.print(tune_output.status(load_results(spec, url), _where(url), dashboard_target(url)))
 
 
-def _executor(kind: str, spec: SweepSpec, url: str, runs_dir: Path, retries: int) -> Executor:
+def _executor(
+    kind: str, spec: SweepSpec, url: str, runs_dir: Path, retries: int, workers: int, poll: float
+) -> Executor:
     from roboaux_lab.tune import FakeExecutor
 
     if kind == "fake":
@@ -129,13 +134,15 @@ def _executor(kind: str, spec: SweepSpec, url: str, runs_dir: Path, retries: int
 
         init_db(url)
         return FakeExecutor(url, demo_curve, key=spec.objective.key, max_retries=retries)
-    from roboaux_lab.commands.tune_pool import PoolExecutor
-    from roboaux_lab.runner.options import RunOptions
+    from roboaux_lab.commands.tune_pool import WorkersExecutor
+    from roboaux_lab.runner.options import RunOptions, WorkerOptions
     from roboaux_lab.runner.run import check_run
 
-    options = RunOptions(workers=1, runs_dir=runs_dir, max_retries=retries)
-    check_run(spec.study([spec.baseline]), url, options)  # envs the trainer can drive; the store made
-    return PoolExecutor(url, options)
+    check_run(spec.study([spec.baseline]), url, RunOptions(workers=workers, runs_dir=runs_dir))
+    options = WorkerOptions(
+        url=url, runs_dir=runs_dir, study=spec.store_name, max_retries=retries, poll_s=min(poll, 5.0)
+    )
+    return WorkersExecutor(options, workers)  # envs the trainer can drive and the store made: above
 
 
 @contextlib.contextmanager

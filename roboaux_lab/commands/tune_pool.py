@@ -1,9 +1,15 @@
-"""The tuner's bridge to the local pool: each submission (a trial's one-arm study, or the no-aux
-baseline) is :func:`roboaux_lab.runner.run_study` in its own spawned process, so the runner packs,
-claims, heartbeats, retries and resumes its jobs as any study's; its jobs land in the sweep's store
-study under the trial's arm. Stopping a pruned trial's jobs goes through the store
-(:func:`roboaux_lab.tune.executor.cancel_jobs`): its worker stops at its next epoch boundary and
-the trial's coordinator, finding nothing left to run, exits.
+"""The tuner's executor on this machine: ``--workers`` local ``roboaux worker`` loops
+(:func:`roboaux_lab.runner.run_worker`, each in its own spawned process) pulling from the sweep's
+ONE store study, as workers on other hosts pull from any study.
+
+:meth:`WorkersExecutor.submit` only records a trial's jobs in that study (config-hash dedup:
+identical suggestions share jobs); the workers claim them as they come, packed with any other
+runnable jobs of the study, and wait for more when there are none (no idle exit). A pruned trial's
+stop is a store request (:meth:`RunStore.request_stop`): the worker training the job ends it
+``pruned`` at its next epoch boundary. Each worker dies with the tuner (``PR_SET_PDEATHSIG``): a
+killed tuner's workers stop at the epoch boundary (attempts ``interrupted``), and the next
+``tune run`` starts new ones that resume those jobs from their checkpoints. A worker's output goes
+to ``RUNS/workers/tune-NAME-PID-I.log``.
 
 Here, not in :mod:`roboaux_lab.tune`, because it imports the runner (and so torch, in the workers).
 """
@@ -14,96 +20,103 @@ import contextlib
 import multiprocessing as mp
 import os
 import signal
+import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import replace
 from multiprocessing.process import BaseProcess
+from pathlib import Path
 
 from roboaux_lab.db import RunStore
-from roboaux_lab.runner.options import RunOptions
-from roboaux_lab.studies.expand import expand
+from roboaux_lab.runner.options import WorkerOptions
+from roboaux_lab.runner.run import prepare_study
 from roboaux_lab.studies.spec import StudySpec
 from roboaux_lab.tune.errors import TuneError
-from roboaux_lab.tune.executor import JobProgress, cancel_jobs, store_progress
+from roboaux_lab.tune.executor import JobProgress, store_progress
 
 RESTARTS = 3
-"""Times a submission's runner may exit with jobs left to run before the tuner gives up."""
+"""Times the workers may exit, all together, before the tuner gives up (a broken install)."""
 
 
-def _run(spec: StudySpec, url: str, options: RunOptions) -> None:  # pragma: no cover - in a child
-    from roboaux_lab.runner import run_study
-
-    with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C: the attempts are already interrupted
-        run_study(spec, url, options)
+def _say(line: str) -> None:  # pragma: no cover - in a worker
+    print(line, flush=True)
 
 
-@dataclass
-class _Submission:
-    spec: StudySpec
-    jobs: list[str]
-    process: BaseProcess | None = None
-    starts: int = 0
-    stopped: set[str] = field(default_factory=set)
+def _worker(options: WorkerOptions, log: str, parent: int) -> None:  # pragma: no cover - in a child
+    import ctypes
+
+    from roboaux_lab.runner import run_worker
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the tuner died before prctl took effect
+        return
+    fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    for out in (1, 2):  # the pack processes it spawns inherit these
+        os.dup2(fd, out)
+    sys.stdout.reconfigure(line_buffering=True)  # type: ignore[union-attr]
+    with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C: its attempts are already interrupted
+        run_worker(options, _say)
 
 
-class PoolExecutor:
-    """Runs submissions on the local pool, one ``run_study`` process (with ``options.workers``
-    worker processes, 1 by default) per submission; the tuner keeps ``--workers`` of them in flight."""
+class WorkersExecutor:
+    """Keeps ``workers`` local worker processes on the sweep's store study (see the module docstring)."""
 
-    def __init__(self, url: str, options: RunOptions | None = None) -> None:
-        self.url, self.options = url, options or RunOptions(workers=1)
-        self.store = RunStore(url)
+    def __init__(self, options: WorkerOptions, workers: int) -> None:
+        if workers < 1:
+            raise TuneError(f"--workers must be at least 1, got {workers}")
+        if options.study is None:  # pragma: no cover - a caller's mistake
+            raise TuneError("the workers need the sweep's store study")
+        self.options = replace(options, workers=workers, idle_exit_s=None)
+        self.n = workers
+        self.store = RunStore(options.url)
         self.ctx = mp.get_context("spawn")
-        self.subs: dict[str, _Submission] = {}
-        self.study = ""
+        self.procs: list[BaseProcess | None] = [None] * workers
+        self.exits = 0
+        self.logs = Path(options.runs_dir) / "workers"
+
+    def log(self, i: int) -> Path:
+        return self.logs / f"tune-{self.options.study}-{os.getpid()}-{i}.log".replace(" ", "_")
 
     def submit(self, study: StudySpec) -> list[str]:
-        jobs = [j.hash for j in expand(study)]
-        key, self.study = study.arms[0].label, study.store_name
-        sub = self.subs.setdefault(key, _Submission(study, jobs))
-        self._start(sub)
+        jobs = [j.hash for j in prepare_study(self.store, study)]
+        self._top_up()
         return jobs
 
-    def _start(self, sub: _Submission) -> None:
-        if sub.process is not None and sub.process.is_alive():
-            return
-        if sub.starts >= RESTARTS:
-            code = sub.process.exitcode if sub.process is not None else None
-            raise TuneError(
-                f"the runner of {sub.spec.arms[0].label!r} exited (code {code}) {RESTARTS} times with jobs "
-                "left to run; see its output above and the jobs' log.txt"
+    def _top_up(self) -> None:
+        """Start the workers that are not running (the first time, or after one exited)."""
+        for i, p in enumerate(self.procs):
+            if p is not None and p.is_alive():
+                continue
+            if p is not None:
+                self.exits += 1
+                if self.exits > RESTARTS:
+                    raise TuneError(
+                        f"the sweep's workers exited {self.exits} times (the last with code {p.exitcode}); "
+                        f"see {self.log(i)}"
+                    )
+            self.logs.mkdir(parents=True, exist_ok=True)
+            opts = replace(self.options, label=f"tune-{i}")
+            proc = self.ctx.Process(
+                target=_worker, args=(opts, str(self.log(i)), os.getpid()), name=f"roboaux-tune-worker-{i}"
             )
-        sub.starts += 1
-        sub.process = self.ctx.Process(
-            target=_run,
-            args=(sub.spec, self.url, self.options),
-            name=f"roboaux-tune-{sub.spec.arms[0].label}",
-        )
-        sub.process.start()
+            proc.start()
+            self.procs[i] = proc
 
     def progress(self, jobs: Sequence[str]) -> dict[str, JobProgress]:
-        out = store_progress(self.store, jobs, self.options.max_retries)
-        for sub in self.subs.values():
-            if sub.process is None or sub.process.is_alive():
-                continue
-            mine = [j for j in sub.jobs if j not in sub.stopped]
-            left = store_progress(self.store, mine, self.options.max_retries)
-            if any(not p.final and p.state != "running" for p in left.values()):
-                # a job shared with a pruned trial whose stop interrupted it, a runner that died
-                self._start(sub)
-        return out
+        self._top_up()
+        return store_progress(self.store, jobs, self.options.max_retries)
 
     def request_stop(self, jobs: Sequence[str]) -> None:
-        for sub in self.subs.values():
-            sub.stopped.update(j for j in jobs if j in sub.jobs)
-        cancel_jobs(self.store, self.study, jobs)
+        self.store.request_stop(jobs)
 
     def wait(self, seconds: float) -> None:
         time.sleep(seconds)
 
     def close(self) -> None:
-        """Stop every runner (Ctrl-C as the terminal sends it: their workers record interrupted)."""
-        alive = [s.process for s in self.subs.values() if s.process is not None and s.process.is_alive()]
+        """Stop every worker (Ctrl-C as the terminal sends it: they record their attempts
+        interrupted, resumable by the next run)."""
+        alive = [p for p in self.procs if p is not None and p.is_alive()]
         for sig, grace in ((signal.SIGINT, 30.0), (signal.SIGTERM, 10.0), (signal.SIGKILL, 5.0)):
             for p in alive:
                 with contextlib.suppress(ProcessLookupError, TypeError):

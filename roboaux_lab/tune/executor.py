@@ -4,25 +4,24 @@ every executor shares (a job's state, its stored epochs, its curve).
 The tuner never trains and never claims: it submits a trial's jobs (a one-arm study on the sweep's
 envs and seeds, stored under the sweep's store name), reads how they stand, and asks for jobs to
 stop when their trial is pruned. Results always go through the run store, so the tuner reads the
-same curves whichever executor ran them (the fake one of the tests, the local pool, later remote
-workers).
+same curves whichever executor ran them (the fake one of the tests, ``roboaux worker`` processes
+pulling from the sweep's store study). A stop is a store request (:meth:`RunStore.request_stop`):
+whoever trains the job honours it at its next epoch boundary.
 """
 
 from __future__ import annotations
 
-import os
-import socket
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from roboaux_lab.db import STATES, AttemptStateError, RunStore, StoreError
+from roboaux_lab.db import STATES, RunStore, StoreError
 from roboaux_lab.studies.spec import StudySpec
 from roboaux_lab.tune.objective import Curve
 
-STOPPED = ("cancelled", "pruned")
-"""How a job told to stop ends: ``cancelled`` by :func:`cancel_jobs`, ``pruned`` once the store
-and the runner handle stop requests themselves."""
+STOPPED = ("pruned",)
+"""How a job told to stop ends: its worker honours the store's stop request at its next epoch
+boundary and ends the attempt ``pruned`` (kept; resumable once the request is cleared)."""
 FINAL = ("succeeded", "diverged", *STOPPED)
 """Store states after which the tuner waits no more for a job (``failed`` too, once its retries
 are spent)."""
@@ -37,7 +36,14 @@ class JobProgress:
     """Epochs stored (epochs count from 1: the latest attempt's last epoch)."""
     error: str | None
     final: bool
-    """No attempt will follow: succeeded, diverged, cancelled, or failed with no retry left."""
+    """No attempt will follow: succeeded, diverged, pruned, failed with no retry left, or held by
+    a stop request while no attempt runs (never claimed until cleared)."""
+    stop_requested: bool = False
+
+    @property
+    def stopped(self) -> bool:
+        """Ended by a stop request: pruned, or held before it ran again."""
+        return self.state in STOPPED or (self.stop_requested and self.final and self.state not in FINAL)
 
 
 class Executor(Protocol):
@@ -67,16 +73,20 @@ class Executor(Protocol):
 def store_progress(store: RunStore, jobs: Sequence[str], max_retries: int) -> dict[str, JobProgress]:
     """:class:`JobProgress` of each job from its attempts in the store."""
     out: dict[str, JobProgress] = {}
-    for job in dict.fromkeys(jobs):
+    unique = list(dict.fromkeys(jobs))
+    stop = store.stop_requests(unique)
+    for job in unique:
+        held = job in stop
         attempts = store.attempts(job)
         if not attempts:
-            out[job] = JobProgress(job, "pending", 0, None, False)
+            out[job] = JobProgress(job, "pending", 0, None, held, held)
             continue
         last = attempts[-1]
         epoch = store.last_epoch(last.id)
         failures = sum(a.state == "failed" for a in attempts)
         final = last.state in FINAL or (last.state == "failed" and failures > max_retries)
-        out[job] = JobProgress(job, last.state, epoch or 0, last.error, final)
+        final = final or (held and last.state != "running")
+        out[job] = JobProgress(job, last.state, epoch or 0, last.error, final, held)
     return out
 
 
@@ -99,32 +109,3 @@ def read_curves(url: str, study: str, key: str, jobs: Sequence[str]) -> dict[str
 
 def curves_of(out: Mapping[str, Curve], jobs: Sequence[str]) -> dict[str, Curve]:
     return {j: out[j] for j in jobs if j in out}
-
-
-PRUNED = "stopped: its trial was pruned (roboaux tune)"
-
-
-def cancel_jobs(store: RunStore, study: str, jobs: Sequence[str], reason: str = PRUNED) -> None:
-    """End each job ``cancelled`` through the store, whoever runs it: a running attempt is finished
-    (its worker learns it at its next write or heartbeat and stops before its next checkpoint, so
-    its stored curve ends at an epoch boundary); a job waiting to run is claimed here and finished
-    at once, so no worker starts it. Until the store has a ``pruned`` state, ``cancelled`` (kept,
-    never rerun) stands for it."""
-    for job in dict.fromkeys(jobs):
-        for _ in range(5):  # a worker may claim or end it between the read and the write
-            attempts = store.attempts(job)
-            latest = attempts[-1] if attempts else None
-            if latest is not None and latest.state in FINAL:
-                break
-            if latest is None or latest.state != "running":
-                got = store.claim_next(study, "tuner", os.getpid(), socket.gethostname(), 1, [job], 1_000_000)
-                if not got:
-                    continue
-                attempt = got[0].attempt_id
-            else:
-                attempt = latest.id
-            try:
-                store.finish_attempt(attempt, "cancelled", error=reason)
-                break
-            except AttemptStateError:
-                continue

@@ -4,8 +4,9 @@ run store, through the same RunStore calls a worker makes (claim, log_epoch, fin
 Each :meth:`FakeExecutor.wait` is one tick: up to ``capacity`` unfinished jobs, in submission
 order, "train" one epoch each, storing ``curve(config, epoch)`` as the objective's key (NaN is
 stored as it is: the real return is NaN until an episode ends). ``diverges(config, epoch)`` true
-ends the job ``diverged`` in that epoch, as a non-finite loss would; a job asked to stop ends
-``cancelled`` at its next epoch boundary. A job whose latest attempt is running when this
+ends the job ``diverged`` in that epoch, as a non-finite loss would; a job with a stop request in
+the store (:meth:`RunStore.request_stop`) ends ``pruned`` at its next epoch boundary, as a
+worker's does, and is not claimed while the request stands. A job whose latest attempt is running when this
 executor first meets it belongs to a dead one (one fake per store at a time): it is settled as a
 killed worker's attempt is (lost, so it resumes after its stored epochs) and claimed again.
 """
@@ -26,7 +27,7 @@ from roboaux_lab.tune.executor import JobProgress, store_progress
 
 CurveFn = Callable[[RunConfig, int], float]
 DivergesFn = Callable[[RunConfig, int], bool]
-STOPPED = "stopped at an epoch boundary: its trial was pruned"
+STOPPED = "pruned: its stop was requested; stopped at an epoch boundary"
 
 
 class FakeExecutor:
@@ -48,7 +49,6 @@ class FakeExecutor:
         self.queue: list[str] = []
         self.claimed: dict[str, ClaimedJob] = {}
         self.done: set[str] = set()
-        self.stops: set[str] = set()
         self.stopped: list[str] = []
         """Jobs this executor stopped on request, in order (for tests)."""
         self.epochs_trained = 0
@@ -67,7 +67,7 @@ class FakeExecutor:
         return store_progress(self.store, jobs, self.max_retries)
 
     def request_stop(self, jobs: Sequence[str]) -> None:
-        self.stops.update(j for j in jobs if j not in self.done)
+        self.store.request_stop(jobs)
 
     def wait(self, seconds: float) -> None:
         todo = [h for h in self.queue if h not in self.done]
@@ -82,8 +82,8 @@ class FakeExecutor:
         if claim is None:
             self.done.add(job)
             return
-        if job in self.stops:
-            self._finish(job, "cancelled", STOPPED)
+        if self.store.stop_requests([job]):
+            self._finish(job, "pruned", STOPPED)
             self.stopped.append(job)
             return
         last = self.store.last_epoch(claim.attempt_id)

@@ -31,7 +31,7 @@ from roboaux_lab.studies.expand import expand
 from roboaux_lab.studies.spec import StudySpec
 from roboaux_lab.studies.sweep import SweepSpec
 from roboaux_lab.tune.errors import TuneError
-from roboaux_lab.tune.executor import STOPPED, Executor, JobProgress, read_curves
+from roboaux_lab.tune.executor import Executor, JobProgress, read_curves
 from roboaux_lab.tune.objective import Cell, baseline_scores, common_epochs, intermediate, trial_value
 from roboaux_lab.tune.space import make_pruner, make_sampler, suggest
 from roboaux_lab.tune.storage import optuna_storage
@@ -251,7 +251,7 @@ class Tuner:
                 self._stop(number, flight, progress)
                 self._tell(flight.trial, state.PRUNED, reason=f"pruned at epoch {epoch}")
                 return
-        stopped = [c for c, p in zip(flight.cells, ps, strict=True) if p.state in STOPPED]
+        stopped = [c for c, p in zip(flight.cells, ps, strict=True) if p.stopped]
         if stopped:
             why = f"job {stopped[0].job[:16]} ({stopped[0].env} seed {stopped[0].seed}) was stopped"
             self._stop(number, flight, progress)

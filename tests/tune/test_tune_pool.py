@@ -1,6 +1,7 @@
-"""The bridge to the local pool: a trial's jobs run by the runner (run_study in its own process),
-a stop request ending them ``cancelled`` at an epoch boundary through the store, and a small sweep
-through ``roboaux tune run`` on real (tiny Pendulum) training."""
+"""The tuner's local workers: `roboaux worker` loops on the sweep's store study take trials' jobs
+as they are stored, a stop request in the store ends a job ``pruned`` at an epoch boundary (kept,
+resumable once cleared), and small sweeps through ``roboaux tune run`` on real (tiny Pendulum)
+training, one of them killed and run again."""
 
 from __future__ import annotations
 
@@ -14,14 +15,14 @@ from sweep_helpers import write_sweep
 from typer.testing import CliRunner
 
 from roboaux_lab.commands.app import app
-from roboaux_lab.commands.tune_pool import PoolExecutor
+from roboaux_lab.commands.tune_pool import WorkersExecutor
 from roboaux_lab.config import make_config
 from roboaux_lab.db import RunStore
 from roboaux_lab.db.frames import runs
-from roboaux_lab.runner.options import RunOptions
+from roboaux_lab.runner.options import WorkerOptions
 from roboaux_lab.studies.sweep import load_sweep
 from roboaux_lab.tune import optuna_storage, trial_cells
-from roboaux_lab.tune.executor import PRUNED, cancel_jobs
+from roboaux_lab.tune.executor import store_progress
 
 
 def _sweep(folder: Path, epochs: int, **fields: object) -> Path:
@@ -39,45 +40,62 @@ def _sweep(folder: Path, epochs: int, **fields: object) -> Path:
     return write_sweep(folder, data)
 
 
-def test_cancel_jobs_ends_waiting_and_running_jobs_and_leaves_finished_ones(url: str) -> None:
+def _until(what, deadline: float, ex: WorkersExecutor) -> None:  # type: ignore[no-untyped-def]
+    while not what() and time.monotonic() < deadline:
+        ex.wait(0.2)
+    assert what(), f"not reached in time; the worker's log:\n{ex.log(0).read_text()[-2000:]}"
+
+
+def test_a_stop_request_held_before_a_job_runs_makes_it_final_until_cleared(url: str) -> None:
     store = RunStore(url)
-    cfgs = [make_config(budget="smoke", overrides={"seed": s, "env.id": "Pendulum-v1"}) for s in range(3)]
-    waiting, running, done = store.add_jobs(cfgs, "s", ["a"] * 3)
-    (r,) = store.claim_next("s", "w", 1, "h", 1, [running])
-    (d,) = store.claim_next("s", "w", 1, "h", 1, [done])
-    store.log_epoch(r.attempt_id, 1, {"x": 1.0})
-    store.finish_attempt(d.attempt_id, "succeeded")
-    cancel_jobs(store, "s", [waiting, running, done])
-    assert [(a.state, a.error) for a in store.attempts(waiting)] == [("cancelled", PRUNED)]
-    assert [(a.state, a.error) for a in store.attempts(running)] == [("cancelled", PRUNED)]
-    assert store.last_epoch(r.attempt_id) == 1  # the stored epochs stay
-    assert [a.state for a in store.attempts(done)] == ["succeeded"]
+    (job,) = store.add_jobs([make_config(budget="smoke", overrides={"env.id": "Pendulum-v1"})], "s", ["a"])
+    assert not store_progress(store, [job], 2)[job].final
+    store.request_stop([job])
+    got = store_progress(store, [job], 2)[job]
+    assert (got.state, got.final, got.stopped) == ("pending", True, True)  # never claimed: done waiting
+    store.clear_stop([job])
+    assert not store_progress(store, [job], 2)[job].final
 
 
-def test_the_pool_runs_a_trial_and_a_stop_ends_it_at_an_epoch_boundary(tmp_path: Path, url: str) -> None:
+@pytest.mark.slow  # about 15 s of real training
+def test_workers_prune_a_trial_at_an_epoch_boundary_and_take_new_jobs(tmp_path: Path, url: str) -> None:
     spec = load_sweep(_sweep(tmp_path, epochs=200))
-    pool = PoolExecutor(url, RunOptions(workers=1, runs_dir=tmp_path / "runner"))
-    study = spec.study([spec.arm("trial 0", spec.enqueued[0].params)])
+    options = WorkerOptions(url=url, runs_dir=tmp_path / "runner", study=spec.store_name, poll_s=0.5)
+    ex = WorkersExecutor(options, workers=1)
+    store = RunStore(url)
+    one = spec.study([spec.arm("trial 0", spec.enqueued[0].params)])
     try:
-        (job,) = pool.submit(study)
-        assert pool.submit(study) == [job]  # idempotent: one runner per submission
-        deadline = time.monotonic() + 120
-        while pool.progress([job])[job].epochs < 2 and time.monotonic() < deadline:
-            pool.wait(0.2)
-        assert pool.progress([job])[job].epochs >= 2, "the runner trained no epoch in 120 s"
-        pool.request_stop([job])
-        while pool.subs["trial 0"].process.is_alive() and time.monotonic() < deadline:  # type: ignore[union-attr]
-            pool.wait(0.2)
-        got = pool.progress([job])[job]
-        assert (got.state, got.error, got.final) == ("cancelled", PRUNED, True)
-        assert 2 <= got.epochs < 200
-        store = RunStore(url)
+        (job,) = ex.submit(one)
+        assert ex.submit(one) == [job] and len(ex.procs) == 1  # idempotent: one worker, one job
+        deadline = time.monotonic() + 180
+        _until(lambda: ex.progress([job])[job].epochs >= 2, deadline, ex)
+        ex.request_stop([job])
+        _until(lambda: ex.progress([job])[job].final, deadline, ex)
+        got = ex.progress([job])[job]
+        assert (got.state, got.stopped) == ("pruned", True) and 2 <= got.epochs < 200
         (attempt,) = store.attempts(job)
-        assert store.last_epoch(attempt.id) == got.epochs  # nothing stored after the stop
-        # and its runner, with nothing left to run, has exited
-        assert not pool.subs["trial 0"].process.is_alive()  # type: ignore[union-attr]
+        assert store.last_epoch(attempt.id) == got.epochs  # stopped at a boundary, its epochs kept
+        assert (tmp_path / "runner").exists() and ex.procs[0].is_alive()  # type: ignore[union-attr]
+        # the same worker, idle, takes the next trial's job as soon as it is stored
+        two = spec.study([spec.arm("trial 1", {"aux.lam": 3.0})])
+        (other,) = ex.submit(two)
+        _until(lambda: ex.progress([other])[other].epochs >= 1, deadline, ex)
+        ex.request_stop([other])
+        # cleared, the pruned job is runnable again and resumes after its stored epochs
+        store.clear_stop([job])
+
+        def resumed() -> bool:
+            later = store.attempts(job)[1:]
+            return bool(later) and (store.last_epoch(later[0].id) or 0) > got.epochs
+
+        _until(resumed, deadline, ex)
+        again = store.attempts(job)[1]
+        assert again.resumed_from_epoch == got.epochs  # from the checkpoint of its stop
+        before = store.epoch_metrics(attempt.id)
+        assert {e: m for e, m in store.epoch_metrics(again.id).items() if e <= got.epochs} == before
+        assert ex.exits == 0
     finally:
-        pool.close()
+        ex.close()
 
 
 @pytest.mark.slow
@@ -93,5 +111,5 @@ def test_a_small_sweep_on_the_local_pool(tmp_path: Path) -> None:
     for t in trials:
         states = set(table[table["job"].isin([c.job for c in trial_cells(t.user_attrs)])]["state"])
         # a pruned trial's jobs were stopped, unless they had already finished when it was pruned
-        assert states == {"succeeded"} if t.state.name == "COMPLETE" else states <= {"cancelled", "succeeded"}
+        assert states == {"succeeded"} if t.state.name == "COMPLETE" else states <= {"pruned", "succeeded"}
     assert set(table[table["arm"] == "no aux"]["state"]) == {"succeeded"}

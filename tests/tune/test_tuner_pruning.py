@@ -32,7 +32,8 @@ def test_bad_trials_are_pruned_and_their_jobs_stop_at_an_epoch_boundary(tmp_path
         assert sorted(t.intermediate_values) == [2] and t.user_attrs["pruned_reason"] == "pruned at epoch 2"
         for c in trial_cells(t.user_attrs):
             (attempt,) = store.attempts(c.job)
-            assert (attempt.state, attempt.error) == ("cancelled", STOPPED)
+            assert (attempt.state, attempt.error) == ("pruned", STOPPED)
+            assert store.stop_requests([c.job]) == {c.job}  # never claimed again until cleared
             assert store.last_epoch(attempt.id) == 2 < EPOCHS  # stopped at the next boundary
     assert set(fake.stopped) == {c.job for t in trials[2:] for c in trial_cells(t.user_attrs)}
     for t in trials[:2]:
@@ -66,4 +67,4 @@ def test_a_diverged_job_fails_its_trial_with_the_reason(tmp_path: Path, url: str
     )
     store = RunStore(url)
     assert store.attempts(seed1.job)[-1].state == "diverged"
-    assert fake.stopped == [seed0.job] and store.attempts(seed0.job)[-1].state == "cancelled"
+    assert fake.stopped == [seed0.job] and store.attempts(seed0.job)[-1].state == "pruned"
