@@ -51,12 +51,16 @@ class StoreWatch:
             self.views, self.signature = job_views(self.store, self.jobs), signature
             self.changes += 1
             self._report_ended()
+        started = {a.id: a.resumed_from_epoch or 0 for v in self.views for a in v.attempts}
         for attempt_id, r in running.items():
+            if attempt_id in self.reported:  # it ended between the two reads
+                continue
             epoch = r.last_epoch or 0
             if attempt_id not in self.epochs:
-                self.events.job_started(attempt_id, self.by_hash[r.job_hash], epoch)
-                self.epochs[attempt_id] = epoch
-            elif epoch > self.epochs[attempt_id]:
+                resumed = started.get(attempt_id, 0)
+                self.events.job_started(attempt_id, self.by_hash[r.job_hash], resumed)
+                self.epochs[attempt_id] = resumed
+            if epoch > self.epochs[attempt_id]:
                 ret, sps = self._metrics(attempt_id, epoch)
                 self.events.job_epoch(attempt_id, epoch, ret, sps)
                 self.epochs[attempt_id] = epoch
