@@ -5,6 +5,8 @@ training, one of them killed and run again."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -17,7 +19,7 @@ from typer.testing import CliRunner
 from roboaux_lab.commands.app import app
 from roboaux_lab.commands.tune_pool import WorkersExecutor
 from roboaux_lab.config import make_config
-from roboaux_lab.db import RunStore
+from roboaux_lab.db import RunStore, StoreError
 from roboaux_lab.db.frames import runs
 from roboaux_lab.runner.options import WorkerOptions
 from roboaux_lab.studies.sweep import load_sweep
@@ -108,8 +110,51 @@ def test_a_small_sweep_on_the_local_pool(tmp_path: Path) -> None:
     trials = optuna.load_study(study_name="p", storage=optuna_storage(str(db))).get_trials()
     assert len(trials) == 3 and {t.state.name for t in trials} <= {"COMPLETE", "PRUNED"}
     table = runs(study="p", db=str(db))
+    held = RunStore(str(db)).stop_requests(list(table["job"]))
     for t in trials:
-        states = set(table[table["job"].isin([c.job for c in trial_cells(t.user_attrs)])]["state"])
-        # a pruned trial's jobs were stopped, unless they had already finished when it was pruned
-        assert states == {"succeeded"} if t.state.name == "COMPLETE" else states <= {"pruned", "succeeded"}
+        mine = table[table["job"].isin([c.job for c in trial_cells(t.user_attrs)])]
+        if t.state.name == "COMPLETE":
+            assert set(mine["state"]) == {"succeeded"}
+            continue
+        # a pruned trial's jobs hold a stop request: pruned by their worker, or interrupted first
+        # (a pack mate's stop came one epoch earlier), unless they had already succeeded
+        for job, state in zip(mine["job"], mine["state"], strict=True):
+            assert state == "succeeded" or (job in held and state in ("pruned", "interrupted", "pending"))
     assert set(table[table["arm"] == "no aux"]["state"]) == {"succeeded"}
+
+
+@pytest.mark.slow
+def test_a_killed_tuner_run_again_ends_with_n_trials_and_no_orphan(tmp_path: Path) -> None:
+    _sweep(tmp_path, epochs=30, trials=3, seeds=[0, 1])
+    db = tmp_path / "db" / "store.sqlite"
+    args = ["tune", "run", "p", "--studies-dir", str(tmp_path), "--db", str(db), "--poll", "0.5"]
+    args += ["--runs-dir", str(tmp_path / "runner")]
+    tuner = subprocess.Popen([sys.executable, "-m", "roboaux_lab", *args], stdout=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and not _trained(db, 3):
+            time.sleep(0.5)
+        assert _trained(db, 3), "no trial job stored 3 epochs in 240 s"
+    finally:
+        tuner.kill()  # SIGKILL: nothing told; its workers stop at their epoch boundary (pdeathsig)
+        tuner.wait()
+    result = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    trials = optuna.load_study(study_name="p", storage=optuna_storage(str(db))).get_trials()
+    assert len(trials) == 3 and {t.state.name for t in trials} == {"COMPLETE"}
+    table = runs(study="p", db=str(db))
+    trial_jobs = {c.job for t in trials for c in trial_cells(t.user_attrs)}
+    assert set(table[table["arm"] != "no aux"]["job"]) == trial_jobs  # no orphan job
+    store = RunStore(str(db))
+    attempts = {j: store.attempts(j) for j in table["job"]}
+    assert all(a[-1].state == "succeeded" for a in attempts.values())
+    # the kill left attempts interrupted (or lost), and the new workers resumed them
+    assert any(len(a) > 1 and a[0].state in ("interrupted", "lost") for a in attempts.values())
+
+
+def _trained(db: Path, epochs: int) -> bool:
+    try:
+        table = runs(study="p", db=str(db))
+    except StoreError:  # not created yet
+        return False
+    return bool((table[table["arm"] != "no aux"]["last_epoch"].fillna(0) >= epochs).any())
