@@ -36,7 +36,7 @@ Budget = Annotated[
     str | None,
     typer.Option(help="smoke, quick or full instead of the sweep's budget (its own Optuna study)."),
 ]
-EXECUTORS = ("pool", "fake")
+EXECUTORS = ("pool", "dask", "fake")
 
 
 def load(name: str, budget: str | None, studies_dir: Path | None) -> SweepSpec:
@@ -93,10 +93,13 @@ def run(
     executor: Annotated[
         str,
         typer.Option(
-            help="pool: local `roboaux worker` processes; fake: synthetic curves, no training (demos).",
-            hidden=True,
+            help="pool: --workers local `roboaux worker` processes; dask: --workers slots on --scheduler's "
+            "Dask workers; fake: synthetic curves, no training (demos)."
         ),
     ] = "pool",
+    scheduler: Annotated[
+        str | None, typer.Option(help="The Dask scheduler, e.g. tcp://HOST:8786 (--executor dask).")
+    ] = None,
     poll: Annotated[float, typer.Option(help="Seconds between looks at the store.", hidden=True)] = 2.0,
     studies_dir: StudiesDir = None,
 ) -> None:
@@ -112,7 +115,7 @@ def run(
     spec, url = load(name, budget, studies_dir), _url(db)
     _quiet_optuna()
     console = Console(highlight=False)
-    ex = _executor(executor, spec, url, runs_dir, retries, workers, poll)
+    ex = _executor(executor, spec, url, runs_dir, retries, workers, poll, scheduler)
     lines = tune_output.TrialLines(console)
     tuner = Tuner(spec, url, ex, trials=trials, parallel=workers, poll_s=poll, events=lines)
     try:
@@ -124,10 +127,19 @@ def run(
 
 
 def _executor(
-    kind: str, spec: SweepSpec, url: str, runs_dir: Path, retries: int, workers: int, poll: float
+    kind: str,
+    spec: SweepSpec,
+    url: str,
+    runs_dir: Path,
+    retries: int,
+    workers: int,
+    poll: float,
+    scheduler: str | None,
 ) -> Executor:
-    from roboaux_lab.tune import FakeExecutor
+    from roboaux_lab.tune import FakeExecutor, TuneError
 
+    if scheduler is not None and kind != "dask":
+        raise TuneError(f"--scheduler is for --executor dask, not {kind}")
     if kind == "fake":
         from roboaux_lab.db import init_db
         from roboaux_lab.tune.fake import demo_curve
@@ -138,7 +150,13 @@ def _executor(
     from roboaux_lab.runner.options import RunOptions, WorkerOptions
     from roboaux_lab.runner.run import check_run
 
-    check_run(spec.study([spec.baseline]), url, RunOptions(workers=workers, runs_dir=runs_dir))
+    baseline = spec.study([spec.baseline])
+    if kind == "dask":
+        from roboaux_lab.commands.tune_dask import DaskExecutor
+
+        run_options = RunOptions(workers=workers, runs_dir=runs_dir, max_retries=retries)
+        return DaskExecutor(baseline, url, run_options, scheduler)
+    check_run(baseline, url, RunOptions(workers=workers, runs_dir=runs_dir))
     options = WorkerOptions(
         url=url, runs_dir=runs_dir, study=spec.store_name, max_retries=retries, poll_s=min(poll, 5.0)
     )
