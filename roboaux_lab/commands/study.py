@@ -54,6 +54,7 @@ def list_(studies_dir: StudiesDir = None) -> None:
     """The study files in studies/, with what they feed and their size."""
     from roboaux_lab.commands.study_output import list_table
     from roboaux_lab.studies.errors import StudyError
+    from roboaux_lab.studies.sweep import sweep_files
 
     folder = studies_dir or default_studies_dir()
     rows: list[tuple[Path, StudySpec | Exception]] = []
@@ -63,6 +64,9 @@ def list_(studies_dir: StudiesDir = None) -> None:
         except StudyError as e:
             rows.append((path, e))
     Console().print(list_table(rows) if rows else f"no study files in {folder}")
+    if sweeps := [p.stem for p in sweep_files(folder)]:  # run by `roboaux tune`, not `study run`
+        hint = "sweeps (roboaux tune list, roboaux tune run NAME)"
+        Console(highlight=False).print(f"{hint}: {', '.join(sweeps)}")
 
 
 @study_app.command()

@@ -110,3 +110,11 @@ def test_best_and_report_before_any_trial_has_a_value(folder: Path) -> None:
     assert code == 1 and "nothing to draw: sweep 'sw' has no trial with a value yet" in out
     code, out = _run("tune", "status", *_args(folder))
     assert code == 0 and out.count("diverged: non-finite actor or critic loss in epoch 2") == 2
+
+
+def test_study_list_names_the_sweeps_it_leaves_to_tune(folder: Path) -> None:
+    code, out = _run("study", "list", "--studies-dir", str(folder))
+    assert code == 0 and "sweeps (roboaux tune list, roboaux tune run NAME): sw" in out
+    (folder / "sw.toml").unlink()
+    code, out = _run("study", "list", "--studies-dir", str(folder))
+    assert code == 0 and "sweeps" not in out
