@@ -85,7 +85,7 @@ def test_a_slot_refuses_a_sqlite_store_on_another_host_and_a_passed_deadline() -
     out = run_slot(WorkerSlot(("--version",), "e", sqlite_host="some-other-host"))
     assert out.code is None and out.pid is None and "SQLite file on some-other-host" in out.tail
     late = run_slot(WorkerSlot(("--version",), "e", deadline_s=1.0))  # this process is older than that
-    assert late.code is None and "before this slot's deadline" in late.tail
+    assert late.code is None and late.declined and "before this slot's deadline" in late.tail
 
 
 def test_the_worker_gets_sigterm_when_its_dask_worker_dies(tmp_path: Path) -> None:

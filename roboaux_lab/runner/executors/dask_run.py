@@ -176,6 +176,8 @@ class _Slots:
     last_exit: SlotExit | None = None
     next_reap: float = 0.0
     lost_since: float | None = None
+    hold_until: float = 0.0
+    """No new slots before this (a slot declined: its Dask worker retires soon)."""
 
     def run(self) -> list[JobView]:
         try:
@@ -232,13 +234,17 @@ class _Slots:
             except Exception as exc:  # the task itself failed (e.g. its Dask worker died too often)
                 result = SlotExit("?", None, None, f"the Dask task failed: {type(exc).__name__}: {exc}")
             self.last_exit = result
-            if result.code != 0 and not result.stopped:
+            if result.declined:  # a batch job near its end: wait for its replacement
+                self.hold_until = time.monotonic() + STARTING_S
+            elif result.code != 0 and not result.stopped:
                 self.early_exits += 1
         if self.early_exits >= EARLY_EXITS:
             raise RunnerError(f"{EARLY_EXITS} worker slots in a row failed: {_describe(self.last_exit)}")
 
     def _top_up(self, runnable: int) -> None:
         now = time.monotonic()
+        if now < self.hold_until:
+            return
         starting = sum(1 for at in self.futures.values() if now - at < STARTING_S)
         add = min(self.options.workers - len(self.futures), runnable - starting)
         for _ in range(max(add, 0)):

@@ -75,6 +75,8 @@ class SlotExit:
     """The submitter asked it to stop."""
     log: str | None = None
     """The file holding its whole output."""
+    declined: bool = False
+    """No worker was started because its Dask worker is about to retire: not a failure."""
 
 
 def run_slot(slot: WorkerSlot) -> SlotExit:
@@ -87,7 +89,8 @@ def run_slot(slot: WorkerSlot) -> SlotExit:
     if slot.deadline_s is not None:
         left = slot.deadline_s - _process_age_s()
         if left < MIN_RUN_S:
-            return SlotExit(host, None, None, f"only {left:.0f} s left before this slot's deadline")
+            why = f"only {left:.0f} s left before this slot's deadline"
+            return SlotExit(host, None, None, why, declined=True)
         args += ["--stop-after", f"{left:.0f}"]
     command = list(slot.command) or [sys.executable, "-m", "roboaux_lab"]
     if not os.path.isabs(command[0]):
