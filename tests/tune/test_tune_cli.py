@@ -82,7 +82,14 @@ def test_bad_input_is_one_line_and_exit_2(folder: Path) -> None:
     code, out = _run("tune", "best", *_args(folder, "--write", str(folder / "b.toml")))
     assert code == 2 and "error: no sweep 'sw'" in out
     code, out = _run("tune", "run", *_args(folder, "--executor", "ray"))
-    assert code == 2 and "--executor: unknown executor 'ray'; valid: pool, fake" in out
+    assert code == 2 and "--executor: unknown executor 'ray'; valid: pool, dask, fake" in out
+    code, out = _run("tune", "run", *_args(folder, "--workers", "0"))
+    assert code == 2 and "--workers must be at least 1, got 0" in out
+    code, out = _run("tune", "run", *_args(folder, "--executor", "dask"))
+    assert code == 2 and "--executor dask needs --scheduler tcp://HOST:8786" in out
+    code, out = _run("tune", "run", *_args(folder, "--executor", "dask", "--scheduler", "udp://h"))
+    assert code == 2 and "--scheduler 'udp://h': give a Dask scheduler address" in out
+    assert not (folder / "db").exists()  # nothing stored
     code, out = _run("tune", "run", *_args(folder, "--budget", "tiny"))
     assert code == 2 and "--budget: unknown budget 'tiny'" in out
     code, out = _run("study", "show", "sw", "--studies-dir", str(folder))
