@@ -1,6 +1,7 @@
 """``--executor slurm|pbs``: the options' mapping onto dask-jobqueue's clusters, checked on the job
 scripts they would submit (no batch system here), the walltime arithmetic, and the plain
-alternative scripts/roboaux-worker.sbatch run with a stand-in ``roboaux`` and ``squeue``."""
+alternative scripts/roboaux-worker.sbatch run with a stand-in ``roboaux`` and ``squeue``; in a slow
+test, the whole ``--executor slurm`` path with a stand-in ``sbatch`` that runs each job script here."""
 
 from __future__ import annotations
 
@@ -10,10 +11,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from dask_helpers import dask_pg_server, pg_store
 
 from roboaux_lab.runner.errors import RunnerError
 from roboaux_lab.runner.executors.batch import cluster_kwargs, hms, jobs_for, margins, walltime_seconds
 from roboaux_lab.runner.executors.options import BatchOptions
+
+__all__ = ["dask_pg_server", "pg_store"]  # fixtures
 
 OPTS = BatchOptions(
     cores=8,
@@ -144,3 +148,43 @@ def test_the_sbatch_script_refuses_to_start_without_a_store(tmp_path: Path) -> N
     env = {"PATH": os.environ["PATH"], "ROBOAUX_RUNS": "/shared/runner"}
     out = subprocess.run(["bash", str(SBATCH)], env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode != 0 and "set ROBOAUX_DB" in out.stderr
+
+
+FAKE_SBATCH = """#!/bin/bash
+# the job script runs at once, in the background, as its own session; its pid is the job id
+script="${@: -1}"
+setsid bash "$script" > "$FAKE_SLURM_DIR/job-$$.out" 2>&1 < /dev/null &
+echo "Submitted batch job $!"
+"""
+FAKE_SCANCEL = '#!/bin/bash\nfor id in "$@"; do kill -TERM -- "-$id" 2>/dev/null; done\nexit 0\n'
+
+
+@pytest.mark.slow
+def test_executor_slurm_runs_a_study_on_batch_jobs_of_a_stand_in_sbatch(
+    tmp_path: Path, pg_store: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The whole --executor slurm path, with an sbatch that runs each job script here at once."""
+    from study_helpers import write_study
+
+    from roboaux_lab.db import RunStore
+    from roboaux_lab.runner import RunOptions
+    from roboaux_lab.runner.executors import RemoteOptions, run_remote
+    from roboaux_lab.studies import load_study
+
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for name, text in (("sbatch", FAKE_SBATCH), ("scancel", FAKE_SCANCEL), ("squeue", "#!/bin/sh\n")):
+        (bin_dir / name).write_text(text)
+        (bin_dir / name).chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bin_dir}:{os.environ['PATH']}")
+    monkeypatch.setenv("FAKE_SLURM_DIR", str(tmp_path))
+    spec = load_study(write_study(tmp_path, "slurm", arms={"a": {}, "b": {"net.width": 12}}, epochs=3))
+    batch = BatchOptions(cores=1, memory="2GB", walltime="00:30:00", interface="lo")
+    remote = RemoteOptions(executor="slurm", idle_exit_s=3.0, poll_s=0.5, batch=batch)
+    result = run_remote(spec, pg_store, RunOptions(workers=2, runs_dir=tmp_path / "runner"), remote)
+    assert sorted(v.state for v in result.views) == ["succeeded", "succeeded"]
+    jobs = sorted(tmp_path.glob("job-*.out"))
+    assert len(jobs) == 2  # ceil(2 slots / 1 core) batch jobs
+    with RunStore(pg_store) as store:
+        workers = {store.attempts(v.job.hash)[-1].worker for v in result.views}
+    assert all(w and w.startswith("dask:SLURMCluster-") for w in workers), workers
