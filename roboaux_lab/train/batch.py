@@ -84,10 +84,10 @@ class CycleBatches:
         key = (batch_size, sl.start, sl.stop)
         a = self._ahead
         if a is None or a.key != key or a.used == len(a.batches) or a.count != self.replay.count.tobytes():
-            start = [r.bit_generator.state for r in rngs]
+            start = [dict(r.bit_generator.state) for r in rngs]
             batches = self._draw(batch_size, members, ahead)
-            states = _after(rngs, start, 2 * batch_size, ahead)
-            a = self._ahead = _Ahead(key, batches, self.replay.count.tobytes(), states)
+            after = _after(rngs, start, 2 * batch_size, ahead)
+            a = self._ahead = _Ahead(key, batches, self.replay.count.tobytes(), after)
         batch = a.batches[a.used]
         for r, states in zip(rngs, a.states, strict=True):  # where this call's own draw leaves it
             r.bit_generator.state = states[a.used]
@@ -169,11 +169,13 @@ def _after(
     the states are those that drawing leaves."""
     out = []
     for r, st in zip(rngs, start, strict=True):
-        bg, states = r.bit_generator, []
-        bg.state = st
+        r.bit_generator.state = st
+        bg = r.bit_generator
+        assert isinstance(bg, np.random.PCG64)  # CycleBatches draws ahead with PCG64s only
+        states: list[dict[str, Any]] = []
         for _ in range(batches):
             bg.advance(draws)
-            nxt = bg.state
+            nxt = dict(bg.state)
             nxt["has_uint32"], nxt["uinteger"] = st["has_uint32"], st["uinteger"]
             states.append(nxt)
         out.append(states)
