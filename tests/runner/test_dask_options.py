@@ -112,3 +112,19 @@ def test_the_worker_gets_sigterm_when_its_dask_worker_dies(tmp_path: Path) -> No
         proc.send_signal(signal.SIGKILL)
         proc.wait()
     assert wait_for("the worker's clean stop", lambda: mark.exists() and mark.read_text(), timeout=30)
+
+
+def test_the_store_url_reaches_the_worker_in_its_environment_not_its_command_line(tmp_path: Path) -> None:
+    show = "import os, sys; print(os.environ.get('ROBOAUX_DB')); print(sys.argv[1:])"
+    url = "postgresql+psycopg://roboaux:secret@db/roboaux"
+    out = run_slot(
+        WorkerSlot(
+            ("worker", "--db", url, "--study", "s"),
+            "e",
+            log_dir=str(tmp_path),
+            command=(sys.executable, "-c", show),
+        )
+    )
+    env_line, argv_line = out.tail.splitlines()
+    assert env_line == url
+    assert argv_line == "['worker', '--study', 's']"  # what ps and the attempt's recorded command see

@@ -95,8 +95,9 @@ def run_slot(slot: WorkerSlot) -> SlotExit:
     command = list(slot.command) or [sys.executable, "-m", "roboaux_lab"]
     if not os.path.isabs(command[0]):
         command[0] = shutil.which(command[0]) or command[0]  # execv takes a path
+    args, db = _without_db(args)
     argv = [sys.executable, "-c", GUARD, str(os.getpid()), *command, *args]
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", **({"ROBOAUX_DB": db} if db else {})}
     # Its output goes to a file, never a pipe: a pipe would break with a dead Dask worker and take
     # the worker's clean stop down with it.
     log = _log_path(slot.log_dir, host)
@@ -109,6 +110,17 @@ def run_slot(slot: WorkerSlot) -> SlotExit:
     done.set()
     forward.join(timeout=5.0)
     return SlotExit(host, proc.pid, proc.returncode, _tail(log), stopped, str(log))
+
+
+def _without_db(args: list[str]) -> tuple[list[str], str | None]:
+    """``--db URL`` taken out of the arguments: the worker reads it from ``ROBOAUX_DB`` instead, so
+    that neither ``ps`` nor the command its attempts record shows the store's password."""
+    for i, a in enumerate(args):
+        if a == "--db" and i + 1 < len(args):
+            return args[:i] + args[i + 2 :], args[i + 1]
+        if a.startswith("--db="):
+            return args[:i] + args[i + 1 :], a[len("--db=") :]
+    return args, None
 
 
 def _log_path(folder: str | None, host: str) -> Path:
