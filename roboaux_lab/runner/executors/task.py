@@ -5,6 +5,8 @@ flowing while torch holds the GIL, and the task does nothing but wait. The subpr
 the Dask worker's life (Linux: ``PR_SET_PDEATHSIG``): if the Dask worker process dies, its
 ``roboaux worker`` gets SIGTERM, stops at the next epoch boundary and releases its jobs as
 interrupted; if the whole host dies, the jobs' leases expire and any other worker resumes them.
+Its output goes to a file in the runs folder's ``workers/`` (copied to the Dask worker's stdout),
+and the store's URL to its environment (``ROBOAUX_DB``), not to its command line.
 This module imports only the standard library and, lazily, ``distributed`` and ``psutil``.
 """
 
