@@ -7,9 +7,10 @@ identical suggestions share jobs); the workers claim them as they come, packed w
 runnable jobs of the study, and wait for more when there are none (no idle exit). A pruned trial's
 stop is a store request (:meth:`RunStore.request_stop`): the worker training the job ends it
 ``pruned`` at its next epoch boundary. Each worker dies with the tuner (``PR_SET_PDEATHSIG``): a
-killed tuner's workers stop at the epoch boundary (attempts ``interrupted``), and the next
-``tune run`` starts new ones that resume those jobs from their checkpoints. A worker's output goes
-to ``RUNS/workers/tune-NAME-PID-I.log``.
+killed tuner's workers get SIGTERM and stop, their attempts ``interrupted`` (at the epoch
+boundary; at once, as by Ctrl-C, when the killed tuner shared its parent's process group: seen,
+cause not found), and the next ``tune run`` starts new ones that resume those jobs from their
+checkpoints. A worker's output goes to ``RUNS/workers/tune-NAME-PID-I.log``.
 
 Here, not in :mod:`roboaux_lab.tune`, because it imports the runner (and so torch, in the workers).
 """
