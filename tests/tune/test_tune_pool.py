@@ -20,7 +20,7 @@ from roboaux_lab.commands.app import app
 from roboaux_lab.commands.tune_pool import WorkersExecutor
 from roboaux_lab.config import make_config
 from roboaux_lab.db import RunStore, StoreError
-from roboaux_lab.db.frames import runs
+from roboaux_lab.db.frames import curves, runs
 from roboaux_lab.runner.options import WorkerOptions
 from roboaux_lab.studies.sweep import load_sweep
 from roboaux_lab.tune import optuna_storage, trial_cells
@@ -150,6 +150,10 @@ def test_a_killed_tuner_run_again_ends_with_n_trials_and_no_orphan(tmp_path: Pat
     assert all(a[-1].state == "succeeded" for a in attempts.values())
     # the kill left attempts interrupted (or lost), and the new workers resumed them
     assert any(len(a) > 1 and a[0].state in ("interrupted", "lost") for a in attempts.values())
+    # from their checkpoints: every job's curve has each epoch once, as an uninterrupted run's
+    df = curves(study="p", keys=["rollout/return_history"], db=str(db))
+    assert all(e == list(range(1, 31)) for e in df.groupby("job")["epoch"].apply(sorted))
+    assert set(df["job"]) == set(table["job"])
 
 
 def _trained(db: Path, epochs: int) -> bool:
