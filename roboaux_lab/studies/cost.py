@@ -18,8 +18,11 @@ from dataclasses import dataclass
 
 from roboaux_lab.studies.expand import JobSpec
 
-MEMBER_EPOCH_S = {"Ant-v5": 2.1, "HalfCheetah-v5": 1.1, "Humanoid-v5": 2.9, "HumanoidStandup-v5": 3.9}
-"""Seconds per member-epoch at the full config, by env (issue 12's probe: packs of 3, 2 workers)."""
+MEMBER_EPOCH_S = {"Ant-v5": 1.8, "HalfCheetah-v5": 1.2, "Humanoid-v5": 3.3, "HumanoidStandup-v5": 4.2}
+"""Seconds per member-epoch at the full config, by env: bench/study.py individual-losses, the
+runner's packs (HalfCheetah 18, Ant 9, Humanoid and HumanoidStandup 5 and 3 members), evaluation
+at full-length episodes and checkpoints included, start-up left out; the probes' CPU clock, as
+the machine was loaded (2026-12-15, 2 probes at once, load 5-7 on 2 cores)."""
 DEFAULT_MEMBER_EPOCH_S = 2.5
 """For envs the table lacks."""
 PACK_START_S = 5.0

@@ -9,6 +9,7 @@ from study_helpers import REPO_STUDIES, write_study
 from typer.testing import CliRunner
 
 from roboaux_lab.commands.study import study_app
+from roboaux_lab.studies.cost import MEMBER_EPOCH_S
 
 WIDE = {"COLUMNS": "200"}
 
@@ -74,7 +75,8 @@ def test_plan_against_a_missing_database_says_everything_is_new_and_creates_noth
         "packs (8, claimed costliest first): HumanoidStandup-v5 2 x 3; Humanoid-v5 2 x 3; "
         "Ant-v5 2 x 3; HalfCheetah-v5 2 x 3"
     ) in flat
-    assert "HumanoidStandup 3.90 (table)" in flat and "(store)" not in flat
+    table = MEMBER_EPOCH_S["HumanoidStandup-v5"]
+    assert f"HumanoidStandup {table:.2f} (table)" in flat and "(store)" not in flat
     assert not db.exists()
 
 
