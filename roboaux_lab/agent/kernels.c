@@ -79,12 +79,13 @@ void ln_relu_fwd(long n, long b, long d, const float *restrict h, const float *r
 void ln_relu_bwd(long n, long b, long d, long rows, const float *restrict gy, const float *restrict out,
                  const float *restrict h, const float *restrict mean, const float *restrict rstd,
                  const float *restrict gamma, long gs, float *restrict dh, float *restrict dgamma,
-                 float *restrict dbeta, float *restrict dbias) {
+                 float *restrict dbeta, float *restrict dbias, long ps) {
+    /* ps: the member stride of dgamma, dbeta and dbias (views into a flat gradient buffer) */
     const int params = dgamma != 0;
     for (long m = 0; m < n; m++) {
         const float *g = gamma + m * gs;
-        float *dg = params ? dgamma + m * d : 0, *dbe = params ? dbeta + m * d : 0;
-        float *dbi = params ? dbias + m * d : 0;
+        float *dg = params ? dgamma + m * ps : 0, *dbe = params ? dbeta + m * ps : 0;
+        float *dbi = params ? dbias + m * ps : 0;
         if (params) {
             memset(dg, 0, d * sizeof(float));
             memset(dbe, 0, d * sizeof(float));

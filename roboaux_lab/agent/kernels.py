@@ -115,7 +115,7 @@ def library() -> ctypes.CDLL | None:
         p, i, f = ctypes.c_void_p, ctypes.c_long, ctypes.c_float
         lib.ln_relu_fwd.argtypes = [i, i, i, p, p, i, p, i, f, p, p, p]
         lib.ln_relu_fwd.restype = None
-        lib.ln_relu_bwd.argtypes = [i, i, i, i, p, p, p, p, p, p, i, p, p, p, p]
+        lib.ln_relu_bwd.argtypes = [i, i, i, i, p, p, p, p, p, p, i, p, p, p, p, i]
         lib.ln_relu_bwd.restype = None
         _lib = lib
         return _lib
@@ -193,9 +193,11 @@ def ln_relu_bwd(
     gamma: Tensor,
     rows: int | None,
     params: bool,
+    dest: tuple[Tensor, Tensor, Tensor] | None = None,
 ) -> tuple[Tensor, tuple[Tensor, Tensor, Tensor] | None]:
     """dL/dh, and (when ``params``) the gradients of gamma, beta and the linear bias (N, 1, D)
-    summed over the first ``rows`` rows (all when None)."""
+    summed over the first ``rows`` rows (all when None). ``dest``: where to write those three
+    (rows of stride 1 and one member stride: views into a flat gradient buffer, no copy)."""
     import torch
 
     gy = gy.contiguous()
@@ -209,7 +211,15 @@ def ln_relu_bwd(
     if rows is not None and not 0 <= rows <= b:
         raise ValueError(f"rows={rows} outside [0, {b}]")
     dh = torch.empty_like(h)
-    grads = tuple(torch.empty(n, 1, d) for _ in range(3)) if params else None
+    grads = (dest if dest is not None else tuple(torch.empty(n, 1, d) for _ in range(3))) if params else None
+    ps = d
+    if grads is not None and dest is not None:
+        strides = {
+            _member_stride(g, name, n, d) for g, name in zip(dest, ("dgamma", "dbeta", "dbias"), strict=True)
+        }
+        if len(strides) != 1:
+            raise ValueError(f"dest: the three gradients need one member stride, got {sorted(strides)}")
+        ps = strides.pop()
     ptrs = [g.data_ptr() for g in grads] if grads is not None else [None, None, None]
     lib.ln_relu_bwd(
         n,
@@ -225,5 +235,6 @@ def ln_relu_bwd(
         _member_stride(gamma, "gamma", n, d),
         dh.data_ptr(),
         *ptrs,
+        ps,
     )
     return dh, grads  # type: ignore[return-value]

@@ -148,3 +148,19 @@ def test_a_built_library_is_reused(monkeypatch: pytest.MonkeyPatch, tmp_path: Pa
 
     monkeypatch.setattr(subprocess, "run", no_compiler)
     assert kernels._build("cc") == first
+
+
+def test_parameter_gradients_land_in_flat_views_with_the_same_bits(lib: object) -> None:
+    gamma, beta = params(3, 64, seed=4)
+    h, gy = torch.randn(3, 9, 64), torch.randn(3, 9, 64)
+    out, mean, rstd = kernels.ln_relu_fwd(lib, h, gamma, beta, LN_EPS)  # type: ignore[arg-type]
+    dh, pg = kernels.ln_relu_bwd(lib, gy, out, h, mean, rstd, gamma, 7, True)  # type: ignore[arg-type]
+    flat = torch.full((3, 3 * 64 + 16), float("nan"))  # a gradient buffer: padding after the three
+    dest = tuple(flat[:, i * 64 : (i + 1) * 64].view(3, 1, 64) for i in range(3))
+    dh2, pg2 = kernels.ln_relu_bwd(lib, gy, out, h, mean, rstd, gamma, 7, True, dest)  # type: ignore[arg-type]
+    assert pg is not None and pg2 is not None and torch.equal(dh, dh2)
+    for a, b, d in zip(pg, pg2, dest, strict=True):
+        assert torch.equal(a, b) and b.data_ptr() == d.data_ptr()
+    assert torch.isnan(flat[:, 3 * 64 :]).all()  # nothing written past the views
+    with pytest.raises(ValueError, match="one member stride"):
+        kernels.ln_relu_bwd(lib, gy, out, h, mean, rstd, gamma, 7, True, (dest[0], dest[1], pg[2]))  # type: ignore[arg-type]

@@ -10,7 +10,9 @@ available, as the torch ops autograd's formulas use (``native_layer_norm(_backwa
 op is member-wise, so a member's bits do not depend on its pack.
 
 ``grads`` dicts map parameter names to gradients; a ``None`` dict means "only the input's
-gradient is needed" (the actor's path through the frozen critic head).
+gradient is needed" (the actor's path through the frozen critic head). A name already in the
+dict is a destination: its gradient is written into that tensor (a view into a flat gradient
+buffer), which saves the optimiser's concatenation.
 """
 
 from __future__ import annotations
@@ -68,8 +70,16 @@ def linear_bwd(
     one_wide = w.shape[-1] == 1  # the forward's product-and-sum path (see stacked.linear)
     if grads is not None:
         xr, gr = (x, gy) if rows is None else (x[:, :rows], gy[:, :rows])
-        grads[f"{name}.b"] = gr.sum(1, keepdim=True) if bias_grad is None else bias_grad
-        grads[f"{name}.w"] = (xr * gr).sum(1).unsqueeze(-1) if one_wide else torch.bmm(xr.transpose(1, 2), gr)
+        kb, kw = f"{name}.b", f"{name}.w"
+        if bias_grad is None:
+            grads[kb] = torch.sum(gr, 1, keepdim=True, out=grads.get(kb))
+        else:
+            _store(grads, kb, bias_grad)
+        dw = grads.get(kw)
+        if one_wide:
+            _store(grads, kw, (xr * gr).sum(1).unsqueeze(-1))
+        else:
+            grads[kw] = torch.bmm(xr.transpose(1, 2), gr, out=dw)
     if not need_input:
         return None
     return gy * w.transpose(1, 2) if one_wide else torch.bmm(gy, w.transpose(1, 2))
@@ -87,23 +97,38 @@ def block_bwd(
     if c.xhat is None and c.mean is not None:  # the C forward's cache
         lib = kernels.library()
         assert lib is not None and c.rstd is not None
+        keys = (f"{name}.ln_g", f"{name}.ln_b", f"{name}.b")
+        dest = None
+        if grads is not None and all(k in grads for k in keys):
+            dest = (grads[keys[0]], grads[keys[1]], grads[keys[2]])
         gh, pg = kernels.ln_relu_bwd(
-            lib, gy, c.out, c.h, c.mean, c.rstd, p[f"{name}.ln_g"], rows, grads is not None
+            lib, gy, c.out, c.h, c.mean, c.rstd, p[f"{name}.ln_g"], rows, grads is not None, dest
         )
         db = None
         if grads is not None and pg is not None:
-            grads[f"{name}.ln_g"], grads[f"{name}.ln_b"], db = pg
+            _store(grads, keys[0], pg[0])
+            _store(grads, keys[1], pg[1])
+            db = pg[2]
         return linear_bwd(c.x, p[f"{name}.w"], gh, grads, name, need_input, rows, bias_grad=db)
     gh = torch.ops.aten.threshold_backward(gy, c.out, 0.0)
     if c.xhat is not None:
         if grads is not None:
             ghr, xr = (gh, c.xhat) if rows is None else (gh[:, :rows], c.xhat[:, :rows])
-            grads[f"{name}.ln_g"] = (ghr * xr).sum(1, keepdim=True)
-            grads[f"{name}.ln_b"] = ghr.sum(1, keepdim=True)
+            _store(grads, f"{name}.ln_g", (ghr * xr).sum(1, keepdim=True))
+            _store(grads, f"{name}.ln_b", ghr.sum(1, keepdim=True))
         gh = torch.ops.aten.native_layer_norm_backward(
             gh * p[f"{name}.ln_g"], c.h, c.h.shape[-1:], c.mean, c.rstd, None, None, [True, False, False]
         )[0]
     return linear_bwd(c.x, p[f"{name}.w"], gh, grads, name, need_input, rows)
+
+
+def _store(grads: dict[str, Tensor], key: str, value: Tensor) -> None:
+    """grads[key] = value, or into the destination already there (a no-op if value is it)."""
+    dest = grads.get(key)
+    if dest is None:
+        grads[key] = value
+    elif dest.data_ptr() != value.data_ptr():
+        dest.copy_(value)
 
 
 def representation_fwd(p: Params, x: Tensor) -> tuple[Tensor, list[BlockCache]]:

@@ -33,7 +33,6 @@ from roboaux_lab.agent.diagnostics import grad_stats, health
 from roboaux_lab.agent.gradients import MainResult, Step
 from roboaux_lab.agent.gradients import backprop as bp
 from roboaux_lab.agent.gradients.checks import manual_refusal
-from roboaux_lab.agent.networks import repr_keys
 from roboaux_lab.agent.parts import Objective, Optimisers, PackNets, TrainBatch
 from roboaux_lab.config import RunConfig
 from roboaux_lab.losses.combine import stacked_slopes, term_weights
@@ -65,6 +64,14 @@ class ManualPath:
             self.online_actor_head = _rows(self.actor_heads, s, 2 * s)
             # c/2 ||W||^2 over the critic's kernels as one coefficient per float of its buffers
             self.l2 = [(f, _coefficients(f, objective.l2)) for f in nets.critic.parts]
+            # flat gradient buffers the backward writes into (the padding stays zero): the
+            # online [actor, critic] representations, the actor's and the critic's heads
+            self.g_repr = torch.zeros(2 * s, nets.actor.repr.width)
+            self.g_actor_head = torch.zeros(s, nets.actor.head.width)
+            self.g_critic_head = torch.zeros(s, nets.critic.head.width)
+            self.g_repr_views = flat_views(self.g_repr, rshape)
+            self.g_actor_head_views = flat_views(self.g_actor_head, nets.actor.head.shapes)
+            self.g_critic_head_views = flat_views(self.g_critic_head, nets.critic.head.shapes)
         # the aux owners' representations, stacked (actor members, then critic members): views
         # where the rows are adjacent; in a row view of a pack the two owners' rows are not, and
         # a reshape would copy once and go stale, so aux() gathers them at every step
@@ -72,6 +79,9 @@ class ManualPath:
         self.owner_bank = nets.repr_bank[min(rows) : max(rows) + 1]
         adjacent = self.owner_bank.is_contiguous()
         self.owner_repr = self._owner_views() if adjacent else None
+        k = max(len(objective.owners), 1)
+        self.g_owner = torch.zeros(k * s, nets.actor.repr.width)  # the aux step's, owners stacked
+        self.g_owner_views = flat_views(self.g_owner, rshape)
         self.identity_grads = type(objective.norm).grads is Stateless.grads  # no gradient transform
         self.loss_names = list(objective.losses)
         w, ratio = objective.weights, objective.aux_ratio
@@ -110,7 +120,7 @@ class ManualPath:
     # --- the actor and critic step ------------------------------------------------------------
 
     def main(self, b: TrainBatch, record: bool) -> MainResult:
-        cfg, nets, s, norm = self.cfg, self.nets, self.members, self.objective.norm
+        cfg, s, norm = self.cfg, self.members, self.objective.norm
         main_adam = self.optim.main
         assert main_adam is not None, "an aux group's path has no main step"
         n, width = b.obs0.shape[1], cfg.net.width
@@ -140,22 +150,22 @@ class ManualPath:
             g_q = torch.empty(s, 2 * n, 1)
             g_q[:, :n, 0] = td * _times(d_c, 2.0 / n, td)
             g_q[:, n:, 0] = _times(d_a, -1.0 / n, td)
-            gc: dict[str, Tensor] = {}
+            gc: dict[str, Tensor] = dict(self.g_critic_head_views)  # destinations (see backprop)
             w_out = self.online_critic_head["q.out.w"]
             bp.linear_bwd(h[:s, :n], w_out, g_q[:, :n], gc, "q.out", need_input=False)  # dW, db: critic rows
             g_h = g_q * w_out.transpose(1, 2)  # dL/dh of every row (the actor's reach only its action)
             g_x = bp.block_bwd(self.online_critic_head, "q.h", _cache_rows(c_h, 0, s), g_h, gc, rows=n)
             assert g_x is not None
             g_pre = g_x[:, n:, width:] * torch.addcmul(const(1.0, mu), mu, mu, value=-1.0)  # tanh' = 1 - mu^2
-            ga: dict[str, Tensor] = {}
+            ga: dict[str, Tensor] = dict(self.g_actor_head_views)
             g_za = bp.linear_bwd(z_pi[s:], self.online_actor_head["pi.w"], g_pre, ga, "pi")
             assert g_za is not None
-            g_r: dict[str, Tensor] = {}
+            g_r: dict[str, Tensor] = dict(self.g_repr_views)
             online = [_cache_rows(c, s, 3 * s) for c in tape]  # the pair [actor, critic] of the 4S pass
             bp.representation_bwd(self.online_reprs, online, torch.cat([g_za, g_x[:, :n, :width]]), g_r)
-            g_rflat = nets.actor.repr.flatten([g_r[k] for k in nets.actor.repr.shapes])
-            flat_a = [g_rflat[:s], nets.actor.head.flatten([ga[k] for k in nets.actor.head.shapes])]
-            flat_c = [g_rflat[s:], nets.critic.head.flatten([gc[k] for k in nets.critic.head.shapes])]
+            g_rflat = self.g_repr
+            flat_a = [g_rflat[:s], self.g_actor_head]
+            flat_c = [g_rflat[s:], self.g_critic_head]
             for i, (f, coef) in enumerate(self.l2):
                 if coef is not None:
                     flat_c[i] = torch.addcmul(flat_c[i], f.flat, coef * _times(d_c, 2.0, coef))
@@ -223,9 +233,9 @@ class ManualPath:
             rows = b.obs0.shape[1]
             g4 = g_z.view(k, s, len(names) * rows, -1)
             z_grads(t, total, {zn: g4[:, :, i * rows : (i + 1) * rows] for i, zn in enumerate(names)})
-            g_r: dict[str, Tensor] = {}
+            g_r: dict[str, Tensor] = dict(self.g_owner_views)
             bp.representation_bwd(owner_repr, tape, g_z, g_r)
-            flat = self.nets.actor.repr.flatten([g_r[key] for key in repr_keys(self.nets.critic.params)])
+            flat = self.g_owner
             flats = self._normalised(optim.aux_sets, list(flat.split(s)))
             optim.aux.step(flats)
         stats: dict[str, Tensor] = {}
