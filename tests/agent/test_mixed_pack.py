@@ -84,12 +84,29 @@ FAMILIES: dict[str, list[RunConfig]] = {
 }
 
 
-@pytest.mark.parametrize("family", list(FAMILIES))
+@pytest.mark.parametrize("family", [f for f in FAMILIES if f != "sb3"])
 def test_each_members_update_is_its_solo_update(family: str, gradient_path: str) -> None:
+    _check_family(family, gradient_path)
+
+
+@pytest.mark.parametrize("ops", ["c", "torch"])
+def test_each_sb3_members_update_is_its_solo_update_on_autograd(
+    ops: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The sb3 profile on autograd only: the manual path refuses it (tests/agent/test_sb3_networks.py)."""
+    from roboaux_lab.agent import kernels
+
+    monkeypatch.setenv(kernels.ENV_SWITCH, ops)
+    kernels.reset()
+    try:
+        _check_family("sb3", "autograd")
+    finally:
+        kernels.reset()
+
+
+def _check_family(family: str, gradient_path: str) -> None:
     from dataclasses import replace
 
-    if family == "sb3" and gradient_path == "manual":
-        pytest.skip("the manual path refuses the sb3 profile (tests/agent/test_sb3_networks.py)")
     cfgs = [replace(c, ddpg=replace(c.ddpg, backprop=gradient_path)) for c in FAMILIES[family]]
     pack = pack_of(cfgs)
     solos = [pack_of([c]) for c in cfgs]
