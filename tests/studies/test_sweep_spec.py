@@ -85,18 +85,23 @@ def test_the_shipped_sweep_loads() -> None:
     }  # fmt: skip
     assert spec.objective.normalise and spec.budget == "quick" and spec.trials >= 20
     assert [e.label for e in spec.enqueued] == ["defaults"]
+    one_env = load_sweep("tune-aux-weights-halfcheetah", REPO_STUDIES)  # issue 14's quick sweep
+    assert one_env.envs == ("HalfCheetah-v5",) and one_env.search == spec.search
+    assert one_env.budget == "quick" and one_env.trials >= 20
 
 
 def test_studies_and_sweeps_keep_to_their_own_commands(tmp_path: Path) -> None:
     assert "tune-aux-weights" not in [p.stem for p in study_files(REPO_STUDIES)]
-    assert [p.stem for p in sweep_files(REPO_STUDIES)] == ["tune-aux-weights"]
+    assert [p.stem for p in sweep_files(REPO_STUDIES)] == ["tune-aux-weights-halfcheetah", "tune-aux-weights"]
     with pytest.raises(
         StudyError, match=r"a sweep \(\[search\]\), not a study: run it with `roboaux tune run"
     ):
         load_study("tune-aux-weights", REPO_STUDIES)
     with pytest.raises(StudyError, match=r"a study, not a sweep .*`roboaux study run individual-losses`"):
         load_sweep("individual-losses", REPO_STUDIES)
-    with pytest.raises(StudyError, match="unknown sweep 'nope'; valid: tune-aux-weights"):
+    with pytest.raises(
+        StudyError, match="unknown sweep 'nope'; valid: tune-aux-weights-halfcheetah, tune-aux-weights"
+    ):
         load_sweep("nope", REPO_STUDIES)
 
 
