@@ -16,12 +16,14 @@ Each arm with aux losses is an :class:`~roboaux_lab.agent.groups.AuxGroup` over 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from contextlib import nullcontext
 from typing import Any
 
 import torch
 from torch import Tensor
 
 from roboaux_lab.agent import diagnostics, fused, kernels
+from roboaux_lab.agent.adam import one_launch
 from roboaux_lab.agent.gradients import GradientPath, GradientPathError, MainResult, Step, describe
 from roboaux_lab.agent.gradients.autograd import AutogradPath
 from roboaux_lab.agent.gradients.manual import ManualPath
@@ -189,14 +191,17 @@ class PackAgent:
             stats.update(diagnostics.grad_stats("grads/critic", main.flat_critic, m.critic_sets))
             stats.update(diagnostics.grad_stats("grads/actor", main.flat_actor, m.actor_sets))
         out = [RowStats(0, self.members, stats)]
-        for g in self.groups:
-            gb = b.rows(g.start, g.stop, g.pairs)
-            if diagnose:
-                rl = MainResult({}, [f[g.start : g.stop] for f in main.flat_actor],
-                                [f[g.start : g.stop] for f in main.flat_critic])  # fmt: skip
-                out.append(RowStats(g.start, g.stop, g.autograd.aux(gb, record, rl=rl)))
-            else:
-                out.append(RowStats(g.start, g.stop, g.path.aux(gb, record)))
+        # the groups' rows are disjoint: their Adam steps wait for the last group, then run as
+        # one fused launch per (lr, eps) (the same bits as one launch each)
+        with one_launch() if len(self.groups) > 1 else nullcontext():
+            for g in self.groups:
+                gb = b.rows(g.start, g.stop, g.pairs)
+                if diagnose:
+                    rl = MainResult({}, [f[g.start : g.stop] for f in main.flat_actor],
+                                    [f[g.start : g.stop] for f in main.flat_critic])  # fmt: skip
+                    out.append(RowStats(g.start, g.stop, g.autograd.aux(gb, record, rl=rl)))
+                else:
+                    out.append(RowStats(g.start, g.stop, g.path.aux(gb, record)))
         self.nets.soft_update(self.cfg.ddpg.tau)
         return out
 
