@@ -11,7 +11,7 @@ import secrets
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from sqlalchemy import Integer, insert, literal, select
+from sqlalchemy import Integer, func, insert, literal, select
 from sqlalchemy.orm import Session
 
 from roboaux_lab.db import queries as q
@@ -45,12 +45,16 @@ def claim(s: Session, sid: int, req: ClaimRequest) -> list[ClaimedJob]:
     order = q.study_order(s, sid) if req.order is None else q.ordered_keys(s, sid, req.order)
     claimed: list[ClaimedJob] = []
     lead_pack: str | None = None
+    busy: set[str] = set()  # pack keys another claimer holds right now (PostgreSQL)
     for h, pack_key in order:
         if lead_pack is not None and len(claimed) >= req.most(lead_pack):
             break
         if lead_pack not in (None, pack_key) or not q.runnable(latest.get(h), req.max_retries, h in stop):
             continue
         if req.job_filter is not None and not any(h.startswith(f) for f in req.job_filter):
+            continue
+        if lead_pack is None and (pack_key in busy or not pack_key_lock(s, pack_key)):
+            busy.add(pack_key)
             continue
         # PostgreSQL: skip a job another coordinator is claiming right now (SQLite renders no
         # FOR UPDATE: its write transaction is already exclusive). Re-read under the lock.
@@ -62,6 +66,17 @@ def claim(s: Session, sid: int, req: ClaimRequest) -> list[ClaimedJob]:
         claimed.append(new_attempt(s, h, now_latest, req))
         lead_pack = pack_key
     return claimed
+
+
+def pack_key_lock(s: Session, pack_key: str) -> bool:
+    """Whether this claim may take jobs of ``pack_key``: on PostgreSQL a transaction-scoped advisory
+    lock per key, so two workers claiming at the same moment never split one key's jobs between
+    them (SKIP LOCKED alone gave one worker 17 of an env's 18 and the other the 18th); the second
+    takes another key, or this one's remaining jobs after the first commits. SQLite's write
+    transaction is already exclusive."""
+    if s.get_bind().dialect.name != "postgresql":
+        return True
+    return bool(s.scalar(select(func.pg_try_advisory_xact_lock(func.hashtextextended(pack_key, 0)))))
 
 
 def new_attempt(s: Session, h: str, prev: q.Latest | None, req: ClaimRequest) -> ClaimedJob:

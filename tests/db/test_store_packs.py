@@ -7,7 +7,7 @@ import datetime as dt
 import os
 
 import pytest
-from sqlalchemy import create_engine, update
+from sqlalchemy import create_engine, func, select, update
 from store_helpers import make_cfg
 
 from roboaux_lab.config import RunConfig, pack_key
@@ -107,3 +107,23 @@ def test_member_rates_divide_each_packs_wall_time_by_its_member_epochs(db_url: s
     assert rates["Ant-v5"].seconds == pytest.approx(9.0) and rates["Ant-v5"].member_epochs == 1
     assert store.member_rates(hashes[:0]) == {}
     store.close()
+
+
+def test_a_claim_skips_a_pack_key_another_claimer_is_taking(db_url: str) -> None:
+    """Two claims at once never split one key's jobs (PostgreSQL: an advisory lock per key; SQLite:
+    the write transaction is exclusive, so the second claim simply comes after the first)."""
+    cheetah, ant = grid(), grid("Ant-v5")
+    with RunStore(db_url) as store:
+        hashes = store.add_jobs(cheetah + ant, "s")
+        if not db_url.startswith("postgresql"):
+            assert claim(store, "s", pack_max=6) == hashes[:6]
+            return
+        engine = create_engine(db_url)
+        with engine.begin() as other:  # a concurrent claimer holds the cheetah key's lock
+            locked = other.execute(
+                select(func.pg_try_advisory_xact_lock(func.hashtextextended(pack_key(cheetah[0]), 0)))
+            ).scalar()
+            assert locked
+            assert claim(store, "s", pack_max=6) == hashes[6:]  # the other key, not cheetah's rows
+        engine.dispose()
+        assert claim(store, "s", pack_max=6) == hashes[:6]  # once released: the whole pack
