@@ -22,8 +22,8 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import Connection, Engine, Table, bindparam, func, insert, inspect, make_url, select, update
-from sqlalchemy.exc import ArgumentError, OperationalError
+from sqlalchemy import Connection, Engine, Table, bindparam, func, insert, inspect, select, update
+from sqlalchemy.exc import OperationalError
 
 from roboaux_lab.db.engine import (
     check_schema,
@@ -31,14 +31,13 @@ from roboaux_lab.db.engine import (
     init_db,
     make_engine,
     read_revision,
-    resolve_url,
     upsert_insert,
 )
-from roboaux_lab.db.errors import SchemaError, StoreError, StoreNotFoundError
+from roboaux_lab.db.errors import SchemaError, StoreError, StoreNotFoundError, UnreachableError
 from roboaux_lab.db.models import Base
+from roboaux_lab.db.urls import check_url
 
 CHUNK_ROWS = 10_000
-BACKENDS = ("sqlite", "postgresql")
 # in the order they are copied (references first); every table of the schema must be here
 TABLES = ("metric_keys", "studies", "jobs", "study_jobs", "attempts", "metrics", "episodes", "artifacts")
 
@@ -114,16 +113,9 @@ def copy_store(
 
 def _checked_url(url: str, role: str) -> str:
     try:
-        resolved = resolve_url(url)
-        backend = make_url(resolved).get_backend_name()
-    except ArgumentError:
-        raise ValueError(f"{role} {url!r} is not a database URL or path") from None
-    if backend not in BACKENDS:
-        raise ValueError(
-            f"{role} {url!r}: unsupported database {backend!r}; give a SQLite path (sqlite:///FILE) "
-            "or a postgresql+psycopg://USER@HOST/DB URL"
-        )
-    return resolved
+        return check_url(url)
+    except UnreachableError as exc:  # the store's own URL rules; the message says which end
+        raise ValueError(f"{role} {exc}") from None
 
 
 def _engine(url: str, *, readonly: bool) -> Engine:

@@ -3,9 +3,7 @@ on 127.0.0.1, and killing the Dask worker that hosts a running job."""
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -23,29 +21,11 @@ import pg_server  # noqa: E402  (tests/db: the throwaway server the store's cont
 from roboaux_lab.db import RunStore, StoreError, init_db  # noqa: E402
 from roboaux_lab.db.models import Base  # noqa: E402
 
-PG_ENV = "ROBOAUX_TEST_PG_URL"
-
 
 @pytest.fixture(scope="session")
 def dask_pg_server() -> Iterator[str]:
     """ROBOAUX_TEST_PG_URL, or a server started for this session (skipped where none can be)."""
-    url = os.environ.get(PG_ENV)
-    if url:
-        yield url
-        return
-    why = pg_server.available()
-    if why is not None:
-        pytest.skip(f"PostgreSQL: {why}; set {PG_ENV} to test against a server")
-    server = pg_server.Server()
-    try:
-        url = server.start()
-    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-        server.stop()
-        pytest.skip(f"PostgreSQL: could not start a local server: {exc}")
-    try:
-        yield url
-    finally:
-        server.stop()
+    yield from pg_server.serve()
 
 
 @pytest.fixture

@@ -3,8 +3,6 @@ PostgreSQL store (never Optuna's tables in ours), and a clear line for anything 
 
 from __future__ import annotations
 
-import os
-import subprocess
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -33,23 +31,7 @@ def test_the_journal_goes_beside_a_sqlite_store(tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def pg_url() -> Iterator[str]:
-    url = os.environ.get("ROBOAUX_TEST_PG_URL")
-    if url:
-        yield url
-        return
-    why = pg_server.available()
-    if why is not None:
-        pytest.skip(f"PostgreSQL: {why}")
-    server = pg_server.Server()
-    try:
-        url = server.start()
-    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-        server.stop()
-        pytest.skip(f"PostgreSQL: could not start a local server: {exc}")
-    try:
-        yield url
-    finally:
-        server.stop()
+    yield from pg_server.serve()
 
 
 def test_on_postgresql_optunas_tables_live_in_their_own_schema(tmp_path: Path, pg_url: str) -> None:
