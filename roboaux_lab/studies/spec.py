@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import json
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -165,17 +165,25 @@ def resolve_study(name_or_path: str | Path, studies_dir: Path) -> Path:
     Raises:
         StudyError: No such study; the message lists the studies in ``studies_dir``.
     """
+    return resolve_file(name_or_path, studies_dir, "study", study_files)
+
+
+def resolve_file(
+    name_or_path: str | Path, studies_dir: Path, kind: str, listed: Callable[[Path], list[Path]]
+) -> Path:
+    """``studies_dir/NAME.toml`` or the path itself; else a StudyError naming the ``kind``s that
+    ``listed`` finds there (study files or sweep files)."""
     text = str(name_or_path)
     path = Path(text)
     if path.suffix == ".toml" or "/" in text or path.is_file():
         if not path.is_file():
-            raise StudyError(f"no study file {text}")
+            raise StudyError(f"no {kind} file {text}")
         return path
     candidate = studies_dir / f"{text}.toml"
     if candidate.is_file():
         return candidate
-    names = ", ".join(p.stem for p in study_files(studies_dir)) or f"none in {studies_dir}"
-    raise StudyError(f"unknown study {text!r}; valid: {names} (or the path to a .toml study file)")
+    names = ", ".join(p.stem for p in listed(studies_dir)) or f"none in {studies_dir}"
+    raise StudyError(f"unknown {kind} {text!r}; valid: {names} (or the path to a .toml {kind} file)")
 
 
 def load_study(name_or_path: str | Path, studies_dir: Path = Path("studies")) -> StudySpec:

@@ -62,7 +62,7 @@ from typing import Any
 from roboaux_lab.config import BUDGETS, PROFILES, ConfigError, RunConfig, config_keys, make_config
 from roboaux_lab.names import AUX_LOSS_NAMES, UnknownNameError
 from roboaux_lab.studies.errors import StudyError
-from roboaux_lab.studies.spec import Arm, StudySpec, _display, is_sweep, is_sweep_file
+from roboaux_lab.studies.spec import Arm, StudySpec, _display, is_sweep, is_sweep_file, resolve_file
 from roboaux_lab.studies.store_names import StoreName
 from roboaux_lab.studies.sweep_search import (
     DIRECTIONS,
@@ -192,17 +192,7 @@ def sweep_files(studies_dir: Path) -> list[Path]:
 
 
 def resolve_sweep(name_or_path: str | Path, studies_dir: Path) -> Path:
-    text = str(name_or_path)
-    path = Path(text)
-    if path.suffix == ".toml" or "/" in text or path.is_file():
-        if not path.is_file():
-            raise StudyError(f"no sweep file {text}")
-        return path
-    candidate = studies_dir / f"{text}.toml"
-    if candidate.is_file():
-        return candidate
-    names = ", ".join(p.stem for p in sweep_files(studies_dir)) or f"none in {studies_dir}"
-    raise StudyError(f"unknown sweep {text!r}; valid: {names} (or the path to a .toml sweep file)")
+    return resolve_file(name_or_path, studies_dir, "sweep", sweep_files)
 
 
 def load_sweep(name_or_path: str | Path, studies_dir: Path = Path("studies")) -> SweepSpec:
