@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import typer
@@ -12,6 +13,7 @@ from rich.markup import escape
 from roboaux_lab.studies.spec import StudySpec
 
 if TYPE_CHECKING:
+    from roboaux_lab.runner.jobs import JobView
     from roboaux_lab.runner.options import RunOptions
 
 
@@ -28,7 +30,6 @@ def run_in_foreground(
         kernels.library()  # a bad ROBOAUX_KERNELS fails here; built once, before the workers load it
     if (why := kernels.unavailable()) is not None:
         console.print(f"[yellow]note[/]: {escape(why)}")
-    from roboaux_lab.commands import study_output
     from roboaux_lab.commands.progress import ProgressDisplay
     from roboaux_lab.runner.run import check_run
 
@@ -44,8 +45,15 @@ def run_in_foreground(
     )
     with ProgressDisplay(console, spec.store_name, n, options.max_retries) as display:
         result = run_study(spec, url, options, display)
-    console.print(study_output.summary(result.views, options.max_retries))
-    failed = [v for v in result.views if v.state == "failed"]
+    finish(result.views, options.max_retries, console, status_hint)
+
+
+def finish(views: Sequence[JobView], max_retries: int, console: Console, status_hint: str) -> None:
+    """The end of a foreground run (local or remote): the summary; exit 1 if jobs failed for good."""
+    from roboaux_lab.commands import study_output
+
+    console.print(study_output.summary(views, max_retries))
+    failed = [v for v in views if v.state == "failed"]
     if failed:
         console.print(
             f"[red]{len(failed)} jobs failed[/]: {status_hint} shows the last error; "

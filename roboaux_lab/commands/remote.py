@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-import typer
 from rich.console import Console
 from rich.markup import escape
 
@@ -26,7 +25,7 @@ def run_remote_in_foreground(
     status_hint: str,
 ) -> None:
     """Run a study on remote workers with live progress and a summary; exit 1 if jobs failed for good."""
-    from roboaux_lab.commands import study_output
+    from roboaux_lab.commands.foreground import finish
     from roboaux_lab.commands.progress import ProgressDisplay
     from roboaux_lab.runner.executors import open_remote
     from roboaux_lab.studies.expand import expand
@@ -42,11 +41,4 @@ def run_remote_in_foreground(
         )
         with ProgressDisplay(console, spec.store_name, n, options.max_retries) as display:
             result = run.run(display)
-    console.print(study_output.summary(result.views, options.max_retries))
-    failed = [v for v in result.views if v.state == "failed"]
-    if failed:
-        console.print(
-            f"[red]{len(failed)} jobs failed[/]: {status_hint} shows the last error; "
-            "the tracebacks are in the store and each job's log.txt"
-        )
-        raise typer.Exit(1)
+    finish(result.views, options.max_retries, console, status_hint)
