@@ -3,6 +3,8 @@ tests' PostgreSQL server (tests/db/pg_server.py)."""
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -37,3 +39,16 @@ def pg_url(pg_server_url: str) -> str:
 
     wipe_pg(pg_server_url)
     return init_db(pg_server_url)
+
+
+@pytest.fixture
+def restore_process_state() -> Iterator[None]:
+    """worker_main, run in the test's process, sets signal handlers and thread variables for it:
+    put them back."""
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    env = dict(os.environ)
+    yield
+    for s, h in handlers.items():
+        signal.signal(s, h)
+    os.environ.clear()
+    os.environ.update(env)

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import os
-import signal
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +18,8 @@ from roboaux_lab.runner.worker import Claimed, Ended, Started, WorkerTask, worke
 from roboaux_lab.studies import JobSpec, load_study
 from roboaux_lab.train.loop import PackTrainer
 
+pytestmark = pytest.mark.usefixtures("restore_process_state")  # worker_main runs in this process
+
 
 class ListQueue:
     def __init__(self) -> None:
@@ -30,18 +30,6 @@ class ListQueue:
 
     def of(self, kind: type) -> list[Any]:
         return [m for m in self.items if isinstance(m, kind)]
-
-
-@pytest.fixture(autouse=True)
-def _restore_process_state() -> Iterator[None]:
-    """worker_main sets signal handlers and thread variables for its process: put them back."""
-    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    env = dict(os.environ)
-    yield
-    for s, h in handlers.items():
-        signal.signal(s, h)
-    os.environ.clear()
-    os.environ.update(env)
 
 
 def _setup(

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import signal
-from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -110,19 +109,7 @@ def test_a_killed_mixed_pack_resumes_every_member_with_each_epoch_stored_once(tm
     store.close()
 
 
-@pytest.fixture
-def _restore_process_state() -> Iterator[None]:
-    """worker_main sets signal handlers and thread variables for its process: put them back."""
-    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    env = dict(os.environ)
-    yield
-    for s, h in handlers.items():
-        signal.signal(s, h)
-    os.environ.clear()
-    os.environ.update(env)
-
-
-@pytest.mark.usefixtures("_restore_process_state")
+@pytest.mark.usefixtures("restore_process_state")
 def test_a_diverged_member_of_a_mixed_pack_ends_diverged_and_the_others_go_on_unchanged(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
