@@ -186,15 +186,24 @@ def _where(url: str) -> str:
 
 @tune_app.command()
 @clean_errors
-def status(name: Name, budget: Budget = None, db: Db = None, studies_dir: StudiesDir = None) -> None:
-    """Every trial: state, value, params, epochs trained, job hashes; the baseline; the best."""
+def status(
+    name: Name,
+    budget: Budget = None,
+    db: Db = None,
+    jobs: Annotated[
+        bool, typer.Option("--jobs", help="Each trial's job hashes too (a wide column).")
+    ] = False,
+    studies_dir: StudiesDir = None,
+) -> None:
+    """Every trial: state, value, a column per searched key, epochs trained (--jobs: the job
+    hashes); why trials failed or were pruned; the baseline; the best."""
     from roboaux_lab.commands import tune_output
     from roboaux_lab.tune.results import load_results
     from roboaux_lab.tune.storage import dashboard_target
 
     spec, url = load(name, budget, studies_dir), _url(db)
     Console(highlight=False).print(
-        tune_output.status(load_results(spec, url), _where(url), dashboard_target(url))
+        tune_output.status(load_results(spec, url), _where(url), dashboard_target(url), jobs=jobs)
     )
 
 

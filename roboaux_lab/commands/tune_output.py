@@ -49,7 +49,24 @@ def _value(t: TrialRow) -> str:
     return ""
 
 
-def status(results: SweepResults, where: str, dashboard: str) -> RenderableType:
+def param_headers(results: SweepResults) -> dict[str, str]:
+    """Each searched key's column header: its last part (``aux.weights.caus`` -> ``caus``), or the
+    whole key where two keys end alike. Keys a trial has beyond the sweep's search come last."""
+    keys = list(
+        dict.fromkeys([d.key for d in results.sweep.search] + [k for t in results.trials for k in t.params])
+    )
+    short = [k.rsplit(".", 1)[-1] for k in keys]
+    return {k: s if short.count(s) == 1 else k for k, s in zip(keys, short, strict=True)}
+
+
+def _param(v: Any) -> str:
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
+def status(results: SweepResults, where: str, dashboard: str, *, jobs: bool = False) -> RenderableType:
+    """The sweep's head line, a table of its trials (a column per searched key, 3 significant
+    digits, so that it fits 80 columns), why trials failed or were pruned, the no-aux reference and
+    the best trial with its whole keys. ``jobs``: each trial's job hashes as a last column."""
     sweep = results.sweep
     counts = results.counts()
     head = Text.assemble(
@@ -60,26 +77,36 @@ def status(results: SweepResults, where: str, dashboard: str) -> RenderableType:
         + (" relative to no aux" if sweep.objective.normalise else "")
         + f", {sweep.direction}",
     )
-    table = Table("trial", "label", "state", "value", "params", "epochs", "jobs", "reason", box=None,
-                  header_style="bold", padding=(0, 1))  # fmt: skip
+    headers = param_headers(results)
+    table = Table(box=None, header_style="bold", padding=(0, 1), collapse_padding=True, pad_edge=False)
+    table.add_column("trial")  # with its label, if any: a label column of its own would not fit 80
+    table.add_column("state")
+    table.add_column("value", justify="right")
+    for h in headers.values():
+        table.add_column(h, justify="right")
+    table.add_column("epochs", justify="right")
+    if jobs:
+        table.add_column("jobs")
     epochs = sweep_epochs(sweep)
     for t in results.trials:
         trained = sum(results.job_epochs.get(j, 0) for j in t.jobs)
         planned = len(t.jobs) * epochs
-        table.add_row(
-            str(t.number),
-            t.label,
+        row: list[RenderableType] = [
+            Text(f"{t.number} {t.label}".rstrip()),
             Text(t.state.lower(), style=STYLES.get(t.state, "")),
             _value(t),
-            params_text(t.params, short=True),
+            *(Text(_param(t.params[k]) if k in t.params else "") for k in headers),
             f"{trained}/{planned}" if t.jobs else "",
-            " ".join(j[:8] for j in t.jobs),
-            t.reason or "",
-        )
+        ]
+        table.add_row(*row, *([" ".join(j[:8] for j in t.jobs)] if jobs else []))
     lines: list[RenderableType] = [head, table]
+    why = [t for t in results.trials if t.reason]  # below the table: a reason is a sentence, too wide
+    lines += [Text(f"trial {t.number}: {t.reason}", style=STYLES.get(t.state, "")) for t in why]
     scores = ", ".join(f"{e} {v:.4g}" for e, v in results.baseline_scores.items() if not math.isnan(v))
-    base = " ".join(c.job[:8] for c in results.baseline)
-    lines.append(Text(f"no aux (reference, not a trial): {scores or 'not finished'}; jobs {base}"))
+    base = (
+        "jobs " + " ".join(c.job[:8] for c in results.baseline) if jobs else f"{len(results.baseline)} jobs"
+    )
+    lines.append(Text(f"no aux (reference, not a trial): {scores or 'not finished'}; {base}"))
     saved, trained = results.epochs_saved()
     if saved:
         share = saved / (saved + trained)
@@ -90,4 +117,6 @@ def status(results: SweepResults, where: str, dashboard: str) -> RenderableType:
     if best is not None:
         lines.append(Text(f"best: trial {best.number}, {best.value:.4g}: {params_text(best.params)}"))
     lines.append(Text(f"dashboard: optuna-dashboard {dashboard}", style="dim"))
+    if not jobs:
+        lines.append(Text(f"job hashes: roboaux tune status {sweep.name} --jobs", style="dim"))
     return Group(*lines)

@@ -51,9 +51,11 @@ def test_run_status_best_and_report(folder: Path) -> None:
     results = load_results(load_sweep(folder / "sw.toml"), str(folder / "db" / "store.sqlite"))
     code, out = _run("tune", "status", *_args(folder))
     assert code == 0, out
-    for t in results.trials:  # each trial with its state, value and job hashes
-        assert t.jobs[0][:8] in out and f"{t.value:.4g}" in out
-    assert "no aux (reference, not a trial): Pendulum-v1 " in out
+    for t in results.trials:  # each trial with its state and value; its job hashes with --jobs
+        assert f"{t.value:.4g}" in out and t.jobs[0][:8] not in out
+    assert "no aux (reference, not a trial): Pendulum-v1 " in out and "tune status sw --jobs" in out
+    code, out = _run("tune", "status", *_args(folder, "--jobs"))
+    assert code == 0 and all(" ".join(j[:8] for j in t.jobs) in out for t in results.trials), out
 
     best = results.best
     assert best is not None
