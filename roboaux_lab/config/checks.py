@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
+from pathlib import Path
 
 from roboaux_lab.config.schema import ConfigError, NormConfig, RunConfig
 from roboaux_lab.names import AUX_LOSS_NAMES, NORMALISER_NAMES, UnknownNameError
@@ -83,3 +85,25 @@ def check_values(cfg: RunConfig) -> None:
     unknown = set(a.weights) - set(a.losses)
     if unknown:
         raise ConfigError(f"config key 'aux.weights' names losses not in aux.losses: {sorted(unknown)}")
+    if cfg.net.matmul == "bf16" and not cpu_has_fast_bf16():
+        raise ConfigError(BF16_REFUSAL)
+
+
+BF16_REFUSAL = (
+    "config key 'net.matmul' = bf16 needs a CPU with fast bfloat16 (AMX or AVX512-BF16); "
+    "this one has neither; set net.matmul = fp32"
+)
+FAST_BF16_FLAGS = frozenset({"amx_bf16", "avx512_bf16"})
+
+
+@functools.cache
+def cpu_has_fast_bf16(cpuinfo: Path = Path("/proc/cpuinfo")) -> bool:
+    """Whether the CPU has bfloat16 dot-product instructions (AMX-BF16 or AVX512-BF16), read from
+    the kernel's CPU flags (stdlib only: the config part never imports torch). Without them oneDNN
+    emulates bf16 products, slower than float32; no /proc/cpuinfo (not Linux): False."""
+    try:
+        text = cpuinfo.read_text(errors="replace")
+    except OSError:
+        return False
+    flags = {f for line in text.splitlines() if line.startswith("flags") for f in line.split()}
+    return bool(flags & FAST_BF16_FLAGS)

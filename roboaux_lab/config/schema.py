@@ -53,6 +53,11 @@ class NetConfig:
     init: Literal["glorot", "torch"] = added("glorot")
     """glorot: Glorot-uniform kernels, zero biases, output layers U(+-3e-3) (TF, the code);
     torch: every layer as torch.nn.Linear, kernels and biases U(+-1/sqrt(fan_in))."""
+    matmul: Literal["fp32", "bf16"] = added("fp32")
+    """bf16: the trainer's matrix products (baddbmm, bmm) round their inputs to bfloat16 and
+    accumulate in float32 on oneDNN (AMX); weights, optimiser state and every other op stay
+    float32. Needs a CPU with fast bfloat16 (AMX or AVX512-BF16); off by default, never in a
+    profile (docs/fidelity.md)."""
 
 
 @dataclass(frozen=True, slots=True)

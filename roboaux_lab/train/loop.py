@@ -28,6 +28,8 @@ from roboaux_lab.agent.ddpg import PackAgent
 from roboaux_lab.agent.envs import action_scaler, env_dims, make_env
 from roboaux_lab.agent.networks import actor
 from roboaux_lab.agent.obs_norm import PackObsNorm
+from roboaux_lab.agent.precision import check as check_matmul
+from roboaux_lab.agent.precision import check_shapes, matmul_precision
 from roboaux_lab.agent.replay import PackReplay
 from roboaux_lab.config import RunConfig
 from roboaux_lab.train import checkpoint as ckpt
@@ -54,6 +56,7 @@ class PackTrainer:
         holds each arm's members contiguous: its member s is the caller's ``order[s]`` (the sink,
         ``workdirs`` and the result speak of the caller's)."""
         check_pack(cfgs)
+        check_matmul(cfgs[0].net.matmul)  # a main-step field: every member's (check_pack)
         self.order = arm_order(cfgs)
         cfgs = [cfgs[i] for i in self.order]
         if workdirs is not None:
@@ -69,6 +72,7 @@ class PackTrainer:
         self.envs = [make_env(cfg.env.id, cfg.env.kwargs) for _ in cfgs]
         self.eval_envs = [make_env(cfg.env.id, cfg.env.kwargs) for _ in cfgs] if cfg.loop.eval_every else []
         self.obs_dim, self.act_dim = env_dims(self.envs[0])
+        check_shapes(cfg, self.obs_dim, self.act_dim)
         self.centre, self.half = action_scaler(self.envs[0])
         self.gens = [torch.Generator().manual_seed(c.seed) for c in cfgs]
         self.rngs = [np.random.default_rng(c.seed) for c in cfgs]
@@ -116,6 +120,13 @@ class PackTrainer:
         return PackResult(to_caller(self.order, states), [self.epoch] * len(self.cfgs))
 
     def _epoch(self) -> None:
+        # net.matmul for every product of the epoch's updates, calibration and noise adaptation
+        # (acting is NumPy, evaluation fp32); the process's own setting is back after it (tests
+        # and `roboaux train` train in-process)
+        with matmul_precision(self.cfg.net.matmul):
+            self._train_epoch()
+
+    def _train_epoch(self) -> None:
         lp, epoch = self.cfg.loop, self.epoch + 1
         t0 = time.perf_counter()
         acc = CycleStats(len(self.members))
@@ -262,7 +273,12 @@ class PackTrainer:
         if not lp.eval_every or not (epoch % lp.eval_every == 0 or epoch == lp.epochs):
             return {}
         active = [s for s, m in enumerate(self.members) if m.active]
-        return self._eval_episode(active, lp.eval_episodes) if active else {}
+        if not active:
+            return {}
+        # float32 under net.matmul = bf16 too: one row per member, so torch's size rule would give
+        # a member other bits in a pack than alone (agent/precision.py), and nothing to gain
+        with matmul_precision("fp32"):
+            return self._eval_episode(active, lp.eval_episodes)
 
     def _eval_episode(self, members: list[int], episodes: int) -> dict[int, tuple[list[float], list[int]]]:
         """``episodes`` episodes of the unperturbed, deterministic policy in each member's eval env,
