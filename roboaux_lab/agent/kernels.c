@@ -131,3 +131,30 @@ void ln_relu_bwd(long n, long b, long d, long rows, const float *restrict gy, co
         }
     }
 }
+
+/* out[r] = clip((rows[r] - mean[m]) * inv[m], -clip, clip), row r of member m = (r / per) % members:
+ * the replay gather and the observation normalisation in one pass (rows: each row's address;
+ * mean NULL: a plain copy). The same float ops as normalise_ (sub, mul, clamp; NaN propagates),
+ * so the same bits. The next rows are prefetched: the replay is far larger than the caches. */
+#define PREFETCH_ROWS 4
+void gather_norm(long n, long d, const float *const *rows, long per, long members, const float *restrict mean,
+                 const float *restrict inv, float clip, float *restrict out) {
+    for (long r = 0; r < n; r++) {
+        if (r + PREFETCH_ROWS < n) {
+            const char *p = (const char *)rows[r + PREFETCH_ROWS];
+            for (long k = 0; k < d * (long)sizeof(float); k += 64) __builtin_prefetch(p + k);
+        }
+        const float *x = rows[r];
+        float *y = out + r * d;
+        if (mean == 0) {
+            memcpy(y, x, d * sizeof(float));
+            continue;
+        }
+        const long m = (r / per) % members;
+        const float *mu = mean + m * d, *iv = inv + m * d;
+        for (long i = 0; i < d; i++) {
+            const float v = (x[i] - mu[i]) * iv[i];
+            y[i] = v < -clip ? -clip : (v > clip ? clip : v);
+        }
+    }
+}

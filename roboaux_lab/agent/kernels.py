@@ -21,7 +21,7 @@ import subprocess
 import tempfile
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from torch import Tensor
@@ -117,6 +117,8 @@ def library() -> ctypes.CDLL | None:
         lib.ln_relu_fwd.restype = None
         lib.ln_relu_bwd.argtypes = [i, i, i, i, p, p, p, p, p, p, i, p, p, p, p, i]
         lib.ln_relu_bwd.restype = None
+        lib.gather_norm.argtypes = [i, i, p, i, i, p, p, f, p]
+        lib.gather_norm.restype = None
         _lib = lib
         return _lib
     warnings.warn(f"roboaux: {unavailable()}", RuntimeWarning, stacklevel=2)
@@ -238,3 +240,30 @@ def ln_relu_bwd(
         ps,
     )
     return dh, grads  # type: ignore[return-value]
+
+
+def gather_norm(
+    lib: ctypes.CDLL, rows: Any, per: int, norm: tuple[Tensor, Tensor, float] | None, out: Tensor
+) -> Tensor:
+    """out (..., D) row r = clip((row r - mean[m]) * inv[m], -clip, clip) for the member
+    m = (r // per) % M of norm's (M, 1, D) mean and 1/std (None: the raw rows). ``rows``: each
+    row's address (a numpy uintp array, len = out's rows) into arrays the caller keeps alive."""
+    import numpy as np
+
+    _check(out, "out")
+    d = out.shape[-1]
+    n = out.numel() // d if d else 0
+    if rows.dtype != np.uintp or rows.shape != (n,):
+        raise ValueError(f"rows: {n} uintp addresses needed, got {rows.dtype} {rows.shape}")
+    mean = inv = None
+    members, clip = 1, 0.0
+    if norm is not None:
+        mean_t, inv_t, clip = norm
+        _check(mean_t, "mean")
+        _check(inv_t, "inv_std")
+        members = mean_t.shape[0]
+        if mean_t.numel() != members * d or inv_t.shape != mean_t.shape or (n // per) % members:
+            raise ValueError(f"norm {tuple(mean_t.shape)} does not fit {n} rows of {d} in blocks of {per}")
+        mean, inv = mean_t.data_ptr(), inv_t.data_ptr()
+    lib.gather_norm(n, d, rows.ctypes.data, per, members, mean, inv, clip, out.data_ptr())
+    return out

@@ -18,6 +18,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from roboaux_lab.agent import kernels
+from roboaux_lab.agent.obs_norm import normalise_
+
 
 class Sample(NamedTuple):
     """Indices of one batch per member, (S, B) each; mask marks valid pairs (j, k)."""
@@ -176,11 +179,19 @@ class PackReplay:
             ]
         )
 
-    def gather_obs(self, ends: list[np.ndarray], members: slice | None, out: Tensor) -> Tensor:
+    def gather_obs(
+        self,
+        ends: list[np.ndarray],
+        members: slice | None,
+        out: Tensor,
+        norm: tuple[Tensor, Tensor, float] | None = None,
+    ) -> Tensor:
         """[s_t, s_{t+1}] of each index array in ``ends`` (physical, (S, B) or (K, S, B) each),
-        side by side on the batch axis of ``out`` ([K,] S, 2 * len(ends) * B, D): one torch
-        gather over the flat rows (no per-part copies, no concatenation), then the terminal
-        observations where an episode ended at t. The values are obs[rows, t] and :meth:`next_obs`'s."""
+        side by side on the batch axis of ``out`` ([K,] S, 2 * len(ends) * B, D): one gather over
+        the flat rows (no per-part copies, no concatenation), the terminal observations where an
+        episode ended at t. The values are obs[rows, t] and :meth:`next_obs`'s. ``norm``: (mean,
+        1/std (S, 1, D), clip) of the selected members, applied as
+        :func:`~roboaux_lab.agent.obs_norm.normalise_` (the C kernel does both in one pass)."""
         lead = ends[0].shape[:-2]
         m, b = ends[0].shape[-2:]
         first = self._rows(members, m).start if members is not None else 0
@@ -192,15 +203,26 @@ class PackReplay:
         idx[..., 1, :] += 1
         idx[..., 1, :] %= c
         idx += (np.arange(first, first + m, dtype=np.int64) * c)[:, None, None, None]
+        f = self.fidx.reshape(-1)[idx[..., 0, :]]  # t's final row, ([K,] S, parts, B)
+        ended = np.nonzero(f >= 0)
+        lib = kernels.library()
+        if lib is not None and self.obs.flags.c_contiguous and self.final_obs.flags.c_contiguous:
+            row = d * self.obs.itemsize
+            addr = idx.astype(np.uintp) * np.uintp(row) + np.uintp(self.obs.ctypes.data)
+            if len(ended[0]):  # the s_{t+1} slot of those parts reads the terminal observation
+                *at, s, p, pos = ended
+                fin = (first + s) * c + f[ended]
+                addr[(*at, s, p, 1, pos)] = fin.astype(np.uintp) * np.uintp(row) + np.uintp(
+                    self.final_obs.ctypes.data
+                )
+            return kernels.gather_norm(lib, addr.reshape(-1), 2 * len(ends) * b, norm, out)
         flat = torch.from_numpy(self.obs).view(-1, d)
         torch.index_select(flat, 0, torch.from_numpy(idx.reshape(-1)), out=out.view(-1, d))
-        f = self.fidx.reshape(-1)[idx[..., 0, :].reshape(*lead, m, -1)]  # t's final row, parts * B
-        ended = np.nonzero(f >= 0)
         if len(ended[0]):
-            *at, s, pos = ended
-            dest = (2 * (pos // b) + 1) * b + pos % b  # the s_{t+1} slot of that part
+            *at, s, p, pos = ended
+            dest = (2 * p + 1) * b + pos  # the s_{t+1} slot of that part
             out.numpy()[(*at, s, dest)] = self.final_obs[first + s, f[ended]]  # numpy: no index_put
-        return out
+        return out if norm is None else normalise_(out, *norm)
 
     def next_obs(self, idx: np.ndarray, members: slice | None = None) -> np.ndarray:
         """s_{t+1} for physical indices (S, B) of members [a, b) (default: rows 0..S-1) -> (S, B, D)."""

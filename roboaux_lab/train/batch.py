@@ -112,7 +112,8 @@ class CycleBatches:
         j, k = sample.j, sample.k
         ends = [j, k] if self.pairs else [j]
         x = torch.empty(*j.shape[:-1], 2 * len(ends) * batch_size, rp.obs.shape[-1])
-        x = self._seen(rp.gather_obs(ends, members, x), sl)
+        norm = None if self.norm is None else (self.norm[0][sl], self.norm[1][sl], cfg.ddpg.obs_clip)
+        x = rp.gather_obs(ends, members, x, norm)  # normalised as :meth:`_seen` does
         # flat rows and np.take: ~5x faster than indexing with (rows, j) at these sizes
         jf, kf = j + rows * rp.capacity, k + rows * rp.capacity
         acts, rews = rp.act.reshape(-1, rp.act.shape[-1]), rp.rew.reshape(-1)

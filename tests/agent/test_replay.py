@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 import torch
 
+from roboaux_lab.agent import kernels
+from roboaux_lab.agent.obs_norm import normalise_
 from roboaux_lab.agent.replay import PackReplay, done_flags
 
 
@@ -124,6 +126,45 @@ def test_gather_obs_is_each_part_s_t_then_s_t1_side_by_side(members: slice | Non
         [rp.obs[rows, j], rp.next_obs(j, members), rp.obs[rows, k], rp.next_obs(k, members)], 1
     )
     np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("path", ["c", "torch"])
+@pytest.mark.parametrize("members", [None, slice(1, 3)])
+def test_gather_obs_normalises_as_normalise_does_bit_for_bit(
+    path: str, members: slice | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The C gather (one pass: rows, terminal rows, normalisation, clip) and the torch path give
+    normalise_'s bits, NaN and clipped values included, for a stack of batches drawn ahead too."""
+    monkeypatch.setenv(kernels.ENV_SWITCH, path)
+    kernels.reset()
+    try:
+        assert (kernels.library() is not None) == (path == "c")
+        rp = PackReplay(3, 50, 19, 1)  # 19 features: not a multiple of any vector width
+        g = np.random.default_rng(1)
+        for t in range(70):
+            o = (g.standard_normal((3, 19)) * 4).astype(np.float32)
+            o[0, 3] = np.nan if t == 5 else o[0, 3]
+            end = g.random(3) < 0.1
+            rp.add_many(np.arange(3), o, np.zeros((3, 1), np.float32), np.zeros(3, np.float32), o + 9,
+                        end, np.zeros(3, bool), np.full(3, t))  # fmt: skip
+        m = 3 if members is None else 2
+        rows = np.arange(3)[:, None] if members is None else np.arange(1, 3)[:, None]
+        mean, inv = torch.randn(m, 1, 19), torch.rand(m, 1, 19) * 3
+        j, k = g.integers(0, 50, (2, m, 16)), g.integers(0, 50, (2, m, 16))
+        got = rp.gather_obs([j, k], members, torch.empty(2, m, 4 * 16, 19), (mean, inv, 2.5))
+        for i in range(2):
+            raw = [
+                rp.obs[rows, j[i]],
+                rp.next_obs(j[i], members),
+                rp.obs[rows, k[i]],
+                rp.next_obs(k[i], members),
+            ]
+            want = normalise_(torch.from_numpy(np.concatenate(raw, 1)), mean, inv, 2.5)
+            assert torch.equal(got[i].view(torch.int32), want.view(torch.int32))
+        assert got.isnan().any() or not np.isnan(rp.obs[rows, j]).any()
+        assert got.abs().max() == 2.5
+    finally:
+        kernels.reset()
 
 
 @pytest.mark.parametrize("order", [[0, 1, 2], [2, 0], [1, 0, 2]])
