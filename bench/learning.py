@@ -10,8 +10,14 @@ the end (3 episodes, both sides) are printed beside them for information.
 Our runs go through the real trainer (``train_pack``, one pack of all seeds per profile); SB3
 through its API, one model per seed. A 2-process pool runs them side by side, one thread each.
 
+``--set KEY=VALUE`` adds a variant of every profile with those config keys set, named after the
+values (``--profiles thesis --set net.matmul=bf16`` runs ``thesis`` and ``thesis+bf16`` on the same
+seeds): its mean with a 95% bootstrap CI beside the profile's, and the ratio of the means with its
+CI (the learning-parity check of an option that should learn as the default does).
+
     .venv/bin/python bench/learning.py [--steps 100000] [--seeds 5] [--json reports/learning.json]
     .venv/bin/python bench/learning.py --steps 5000 --seeds 2     # a check that it works
+    .venv/bin/python bench/learning.py --profiles thesis --set net.matmul=bf16 --no-sb3
 """
 
 from __future__ import annotations
@@ -93,8 +99,11 @@ def schedule(steps: int) -> tuple[int, int]:
     return 1, steps // ROLLOUT  # a short check: one epoch of steps / 100 cycles
 
 
-def run_roboaux(profile: str, seeds: list[int], steps: int) -> list[Run]:
-    """One pack of ``seeds`` under ``profile`` through the real trainer."""
+def run_roboaux(
+    profile: str, seeds: list[int], steps: int, sets: dict[str, str] | None = None, name: str | None = None
+) -> list[Run]:
+    """One pack of ``seeds`` under ``profile`` (and the config keys ``sets``) through the real
+    trainer; its runs are called ``name`` (default: the profile)."""
     _threads()
     from roboaux_lab.config import make_config
     from roboaux_lab.train.loop import train_pack
@@ -104,7 +113,8 @@ def run_roboaux(profile: str, seeds: list[int], steps: int) -> list[Run]:
     if cycles <= WARMUP_CYCLES:
         raise SystemExit(f"--steps must leave train cycles after the {WARMUP_CYCLES * ROLLOUT} warm-up steps")
     overrides = {"env.id": ENV_ID, "loop.cycles": cycles, "loop.eval_every": epochs,
-                 "loop.eval_episodes": EVAL_EPISODES}  # fmt: skip
+                 "loop.eval_episodes": EVAL_EPISODES, **(sets or {})}  # fmt: skip
+    name = name or profile
     cfgs = [make_config(profile=profile, budget="quick", epochs=epochs, overrides={**overrides, "seed": s})
             for s in seeds]  # fmt: skip
     sink = MemorySink()
@@ -115,10 +125,10 @@ def run_roboaux(profile: str, seeds: list[int], steps: int) -> list[Run]:
     out = []
     for i, s in enumerate(seeds):
         if result.states[i] != "succeeded" or i not in last:
-            out.append(Run(profile, s, float("nan"), 0, float("nan"), seconds))
+            out.append(Run(name, s, float("nan"), 0, float("nan"), seconds))
             continue
         m = last[i]
-        out.append(Run(profile, s, m["rollout/return_history"], int(m["total/episodes"]),
+        out.append(Run(name, s, m["rollout/return_history"], int(m["total/episodes"]),
                        m.get("eval/return", float("nan")), seconds))  # fmt: skip
     return out
 
@@ -150,6 +160,7 @@ def run_sb3(seed: int, steps: int) -> list[Run]:
 
 # --- statistics -------------------------------------------------------------------------------
 
+
 def bootstrap_mean_ci(x: np.ndarray, rng: np.random.Generator, n: int = 10_000) -> tuple[float, float]:
     """95% percentile bootstrap CI of the mean over seeds."""
     idx = rng.integers(0, len(x), size=(n, len(x)))
@@ -168,7 +179,14 @@ def bootstrap_ratio_ci(
     return float(lo), float(hi)
 
 
-def summarise(runs: list[Run]) -> dict[str, Any]:
+def variant_name(profile: str, sets: dict[str, str]) -> str:
+    """``thesis+bf16`` for the thesis profile with net.matmul=bf16: the set values, joined."""
+    return "+".join([profile, *sets.values()])
+
+
+def summarise(runs: list[Run], variants: dict[str, str] | None = None) -> dict[str, Any]:
+    """Per run name: mean and 95% CI; the profiles' ratio to SB3; each variant's ratio to its
+    profile (``variants``: variant name -> profile)."""
     rng = np.random.default_rng(0)
     by: dict[str, list[Run]] = {}
     for r in runs:
@@ -188,23 +206,31 @@ def summarise(runs: list[Run]) -> dict[str, Any]:
                 ci = bootstrap_ratio_ci(mine, ref, rng) if len(mine) > 1 else (float("nan"), float("nan"))
                 out[name]["ratio_to_sb3"] = ratio
                 out[name]["ratio_ci95"] = ci
+    for name, base in (variants or {}).items():
+        if name in by and base in by:
+            mine = np.array([r.final for r in by[name]])
+            ref = np.array([r.final for r in by[base]])
+            ci = bootstrap_ratio_ci(mine, ref, rng) if len(mine) > 1 else (float("nan"), float("nan"))
+            out[name].update(base=base, ratio_to_base=float(mine.mean() / ref.mean()), ratio_to_base_ci95=ci)
     return out
 
 
 # --- the run ----------------------------------------------------------------------------------
+
 
 def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
 def report(runs: list[Run], summary: dict[str, Any], seeds: list[int], steps: int) -> None:
-    names = [SB3, *[p for p in PROFILES if p in summary]]
+    variants = [n for n in summary if "base" in summary[n]]
+    names = [*([SB3] if SB3 in summary else []), *[p for p in PROFILES if p in summary], *variants]
     table: dict[str, dict[int, Run]] = {n: {} for n in names}
     for r in runs:
         table[r.name][r.seed] = r
     print(f"\n{ENV_ID}, {steps:,} env steps, seeds {seeds}: mean return of the last 100 training "
           "episodes (deterministic eval at the end, 3 episodes)")  # fmt: skip
-    label = {SB3: "SB3 DDPG", "sb3": "roboaux sb3", "thesis": "roboaux thesis", "code": "roboaux code"}
+    label = {SB3: "SB3 DDPG", **{n: f"roboaux {n}" for n in names if n != SB3}}
     print(f"| run | {' | '.join(f'seed {s}' for s in seeds)} | mean [95% CI] | / SB3 [95% CI] |")
     print("|---" * (len(seeds) + 3) + "|")
     for n in names:
@@ -227,6 +253,22 @@ def report(runs: list[Run], summary: dict[str, Any], seeds: list[int], steps: in
         print(f"\ntarget: roboaux sb3 mean >= {TARGET} x SB3 mean: {mine:,.0f} vs {bar:,.0f}: {verdict}")
         if ref <= 0:
             print("(SB3's mean is not positive: the ratios above do not measure how close the two are)")
+    for n in variants:
+        sm = summary[n]
+        if "base" not in sm:
+            continue
+        base = summary[sm["base"]]
+        lo, hi = sm["ratio_to_base_ci95"]
+        print(
+            f"\n{n} vs {sm['base']}: mean {sm['mean']:,.0f} [{sm['ci95'][0]:,.0f}, {sm['ci95'][1]:,.0f}] vs "
+            f"{base['mean']:,.0f} [{base['ci95'][0]:,.0f}, {base['ci95'][1]:,.0f}]; ratio of the means "
+            f"{sm['ratio_to_base']:.2f} [{lo:.2f}, {hi:.2f}]"
+            + (
+                " (a mean <= 0: the ratio does not measure closeness)"
+                if min(sm["mean"], base["mean"]) <= 0
+                else ""
+            )
+        )
     print("\nWhat remains different between the two (same algorithm otherwise):")
     for line in REMAINING:
         print(f"- {line}")
@@ -238,23 +280,39 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 on each side (default 5)")
     ap.add_argument("--profiles", default=",".join(PROFILES), help="roboaux profiles (default: all three)")
     ap.add_argument("--workers", type=int, default=2, help="processes side by side (default 2)")
+    ap.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="also run each profile with these config keys set, as PROFILE+VALUE")  # fmt: skip
+    ap.add_argument("--no-sb3", dest="sb3", action="store_false", help="skip the SB3 runs")
     ap.add_argument("--json", help="also write the runs and summary to this file")
     args = ap.parse_args()
     seeds = list(range(args.seeds))
     profiles = [p for p in args.profiles.split(",") if p]
     if unknown := set(profiles) - set(PROFILES):
         raise SystemExit(f"unknown profiles {sorted(unknown)}; valid: {', '.join(PROFILES)}")
+    if bad := [kv for kv in args.set if "=" not in kv]:
+        raise SystemExit(f"--set {bad[0]!r}: expected KEY=VALUE")
+    sets = dict(kv.split("=", 1) for kv in args.set)
+    variants = {variant_name(p, sets): p for p in profiles} if sets else {}
+    if sets:  # a bad key or value (or a CPU that cannot run it) fails here, not in a worker
+        from roboaux_lab.config import ConfigError, make_config
+
+        try:
+            make_config(overrides=sets)
+        except ConfigError as e:
+            raise SystemExit(str(e)) from None
     schedule(args.steps)
     start = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
     load0 = os.getloadavg()
     # longest first: the packs (all seeds in one process), then SB3's seeds
-    tasks: list[tuple[str, Any]] = [("roboaux", p) for p in profiles] + [("sb3", s) for s in seeds]
+    tasks: list[tuple[str, Any]] = [("roboaux", (p, {}, p)) for p in profiles]
+    tasks += [("roboaux", (p, sets, v)) for v, p in variants.items()]
+    tasks += [("sb3", s) for s in seeds] if args.sb3 else []
     runs: list[Run] = []
     t0 = time.perf_counter()
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=args.workers, mp_context=ctx) as pool:
         futs = {
-            (pool.submit(run_roboaux, arg, seeds, args.steps) if kind == "roboaux"
+            (pool.submit(run_roboaux, arg[0], seeds, args.steps, arg[1], arg[2]) if kind == "roboaux"
              else pool.submit(run_sb3, arg, args.steps)): (kind, arg)
             for kind, arg in tasks
         }  # fmt: skip
@@ -263,18 +321,25 @@ def main() -> None:
             got = fut.result()
             runs += got
             finals = ", ".join(f"{r.final:,.0f}" for r in got)
-            log(f"[{time.perf_counter() - t0:7.0f}s] {kind} {arg}: {finals} ({got[0].seconds:.0f}s)")
-    summary = summarise(runs)
+            what = arg[2] if kind == "roboaux" else arg
+            log(f"[{time.perf_counter() - t0:7.0f}s] {kind} {what}: {finals} ({got[0].seconds:.0f}s)")
+    summary = summarise(runs, variants)
     report(runs, summary, seeds, args.steps)
     if args.json:
-        import stable_baselines3
         import torch
+
+        try:
+            import stable_baselines3
+
+            sb3_version = stable_baselines3.__version__
+        except ImportError:  # --no-sb3 on a machine without the [bench] extra
+            sb3_version = None
 
         doc = {
             "env": ENV_ID, "steps": args.steps, "seeds": seeds, "started": start,
             "wall_s": time.perf_counter() - t0, "loadavg_start": load0, "loadavg_end": os.getloadavg(),
             "python": platform.python_version(), "torch": torch.__version__,
-            "stable_baselines3": stable_baselines3.__version__, "sb3_kwargs": SB3_KWARGS,
+            "stable_baselines3": sb3_version, "sb3_kwargs": SB3_KWARGS, "sets": sets,
             "action_noise_std": ACTION_NOISE_STD, "runs": [asdict(r) for r in runs], "summary": summary,
             "remaining_differences": list(REMAINING),
         }  # fmt: skip
