@@ -1,7 +1,8 @@
 """The whole study's wall time as the benchmark: every distinct pack measured, the study projected.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/study.py STUDY [--epochs 3] [--workers 2]
-        [--packing mixed|seed|both] [--profile thesis] [--env ENV ...] [--json PATH] [--quick]
+        [--packing mixed|seed|both] [--profile thesis] [--set KEY=VALUE ...] [--env ENV ...]
+        [--json PATH] [--quick]
 
 The study (a name in studies/ or a path) is expanded at the full budget. Two packings of its jobs,
 measured in the same run: the packs the runner forms (``studies.packs.plan_packs`` with the
@@ -14,6 +15,8 @@ is start-up + epoch 1 + (epochs - 1) x steady + evaluations + checkpoints; the p
 greedily in claim order over the workers (``studies.cost.schedule``) and the makespan is the
 projection. Also printed: the phases per env (bench/phases.py, else the probe's coarse ones), raw
 env.step rates and the physics floor. The last line is the projection of the runner's packing.
+``--set KEY=VALUE`` sets config keys on the study's base, as ``study run --set`` does (e.g.
+``--set net.matmul=bf16`` projects the study with bf16 products).
 The numbers are made in bench/study_projection.py, printed by bench/study_report.py.
 """
 
@@ -168,6 +171,20 @@ def build_tasks(
     return tasks, distinct
 
 
+def parse_sets(items: Sequence[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs; a VALUE that parses as JSON is that (``32``, ``true``), else a string."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, eq, text = item.partition("=")
+        if not eq or not key:
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
+        try:
+            out[key] = json.loads(text)
+        except json.JSONDecodeError:
+            out[key] = text
+    return out
+
+
 def _interrupt(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
@@ -181,6 +198,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--packing", choices=("mixed", "seed", "both"), default="both")
     p.add_argument("--profile", default="thesis")
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a config key on the study's base (repeatable; VALUE as JSON, else a string)",
+    )
     p.add_argument("--env", action="append", help="only these envs (repeatable)")
     p.add_argument("--no-phases", dest="phases", action="store_false", help="skip the phase profiles")
     p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON")
@@ -199,9 +224,13 @@ def main(argv: list[str] | None = None) -> int:
         a.epochs, a.cycles, a.raw_steps = 2, 6, 2_000
     try:
         spec = with_overrides(
-            load_study(a.study, ROOT / "studies"), budget="full", profile=a.profile, envs=a.env
+            load_study(a.study, ROOT / "studies"),
+            budget="full",
+            profile=a.profile,
+            envs=a.env,
+            sets=parse_sets(a.sets),
         )
-    except StudyError as e:
+    except (StudyError, ValueError) as e:
         p.error(str(e))
     if a.quick and not a.env:
         spec = with_overrides(spec, envs=spec.envs[:2])

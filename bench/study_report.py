@@ -96,7 +96,9 @@ def phase_table(cols: dict[str, dict[str, float]]) -> list[str]:
 def report(out: dict[str, Any]) -> None:
     st, m = out["settings"], out["machine"]
     quick = "   [--quick: numbers NOT for reporting]" if st["quick"] else ""
-    print(f"\nbench/study.py {out['study']}: {out['jobs']} jobs, full budget, {st['profile']} profile{quick}")
+    sets = "".join(f", --set {kv}" for kv in st.get("sets", []))
+    head = f"{out['jobs']} jobs, full budget, {st['profile']} profile{sets}"
+    print(f"\nbench/study.py {out['study']}: {head}{quick}")
     cycles = st["cycles"] or 20
     print(
         f"measured: {out['distinct']} distinct packs, each in a fresh process for {st['epochs']} epochs of "
