@@ -35,6 +35,7 @@ arms, a search; every trial is one job per (env, seed), the sweep's base with th
     [pruner]
     name = "median"                      # median | hyperband | none
     n_warmup_steps = 10
+    compare = "current"                  # this step's value vs the median | best (Optuna's: best so far)
 
     [[enqueue]]                          # run first, as references
     label = "defaults"

@@ -36,14 +36,24 @@ SAMPLERS: dict[str, dict[str, Any]] = {
     },
     "random": {"seed": 0},
 }
+# median's compare: "current" judges a trial by its value at this step (roboaux_lab.tune.pruners:
+# a noisy RL curve's early spike keeps every trial alive under Optuna's "best" so far).
 PRUNERS: dict[str, dict[str, Any]] = {
-    "median": {"n_startup_trials": 5, "n_warmup_steps": 0, "interval_steps": 1, "n_min_trials": 1},
+    "median": {
+        "n_startup_trials": 5,
+        "n_warmup_steps": 0,
+        "interval_steps": 1,
+        "n_min_trials": 1,
+        "compare": "current",
+    },
     "hyperband": {"min_resource": 1, "max_resource": "auto", "reduction_factor": 3},
     "none": {},
 }
 # the least value of each integer setting (bool settings are checked as bools)
 _MINIMA = {"n_startup_trials": 0, "n_warmup_steps": 0, "interval_steps": 1, "n_min_trials": 1,
            "min_resource": 1, "reduction_factor": 2, "n_ei_candidates": 1, "seed": 0}  # fmt: skip
+# the string settings and their choices
+_CHOICES = {"compare": ("current", "best")}
 DEFAULT_KEY = "rollout/return_history"
 NO_AUX: dict[str, Any] = {"aux.losses": [], "aux.weights": {}}
 """The default baseline: the base without aux losses (and so without their weights)."""
@@ -222,6 +232,10 @@ def _setting(key: str, value: Any, default: Any, where: str) -> Any:
             raise StudyError(f"{where}: must be true or false, got {value!r}")
         return value
     if key == "max_resource" and value == "auto":
+        return value
+    if key in _CHOICES:
+        if value not in _CHOICES[key]:
+            raise StudyError(f"{where}: unknown {key} {value!r}; valid: {', '.join(_CHOICES[key])}")
         return value
     least = _MINIMA.get(key, 1)
     if isinstance(value, bool) or not isinstance(value, int) or value < least:

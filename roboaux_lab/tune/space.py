@@ -75,7 +75,11 @@ def make_pruner(settings: Settings) -> optuna.pruners.BasePruner:
 
     s: Mapping[str, Any] = settings.settings
     if settings.name == "median":
-        return optuna.pruners.MedianPruner(
+        from roboaux_lab.tune.pruners import CurrentPercentilePruner
+
+        # "best" is Optuna's MedianPruner; "current" ours (see roboaux_lab.tune.pruners)
+        cls = CurrentPercentilePruner if s["compare"] == "current" else optuna.pruners.MedianPruner
+        return cls(
             n_startup_trials=s["n_startup_trials"],
             n_warmup_steps=s["n_warmup_steps"],
             interval_steps=s["interval_steps"],

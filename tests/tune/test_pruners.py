@@ -1,0 +1,140 @@
+"""The median pruner's compare setting on synthetic curves: a trial whose first value spikes and
+then stays below the completed trials' median is pruned under "current" (its value at this step)
+and not under "best" (Optuna's best so far); n_warmup_steps and interval_steps each move the
+epoch it is pruned at; a tuner resumed with the setting changed prunes by the new rule."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import optuna
+import pytest
+from sweep_helpers import good_sweep, write_sweep
+from tune_helpers import EPOCHS, curve, sweep
+
+from roboaux_lab.config import RunConfig
+from roboaux_lab.studies.errors import StudyError
+from roboaux_lab.studies.sweep import load_sweep
+from roboaux_lab.tune import FakeExecutor, Tuner
+from roboaux_lab.tune.pruners import CurrentPercentilePruner
+from roboaux_lab.tune.space import make_pruner
+
+State = optuna.trial.TrialState
+GOOD, SPIKY = (31.6, 20.0), 1.0  # lambda near 10**1.5 learns fastest; 1.0 slowest (tune_helpers.rate)
+SPIKE = 1000.0
+
+
+def spiky(cfg: RunConfig, epoch: int) -> float:
+    """tune_helpers.curve, but lambda SPIKY's first return (epoch 2) is a spike above every value."""
+    return SPIKE if cfg.aux.lam == SPIKY and epoch == 2 else curve(cfg, epoch)
+
+
+def _sweep(tmp_path: Path, name: str = "s", **pruner: Any) -> Any:
+    enqueue = [{"label": f"lam {lam:g}", "params": {"aux.lam": lam}} for lam in (*GOOD, SPIKY)]
+    median = {"name": "median", "n_startup_trials": 2, "n_warmup_steps": 2} | pruner
+    (tmp_path / name).mkdir(exist_ok=True)
+    return sweep(tmp_path / name, trials=3, pruner=median, enqueue=enqueue)
+
+
+def _last(tmp_path: Path, url: str, **pruner: Any) -> optuna.trial.FrozenTrial:
+    """The spiky trial, run after the two good ones (one at a time: judged against both)."""
+    trials = Tuner(_sweep(tmp_path, **pruner), url, FakeExecutor(url, spiky), parallel=1).run().get_trials()
+    assert [t.state for t in trials[:2]] == [State.COMPLETE, State.COMPLETE]
+    return trials[2]
+
+
+def test_current_prunes_the_spiky_trial_and_best_does_not(tmp_path: Path, url: str) -> None:
+    t = _last(tmp_path, url, compare="current")
+    assert t.state == State.PRUNED and t.user_attrs["pruned_reason"] == "pruned at epoch 3"
+    assert t.intermediate_values[2] == SPIKE  # checked at the warm-up's end, alive
+
+
+def test_best_keeps_the_spiky_trial_to_the_end(tmp_path: Path, url: str) -> None:
+    t = _last(tmp_path, url, compare="best")
+    assert t.state == State.COMPLETE and sorted(t.intermediate_values) == list(range(2, EPOCHS + 1))
+    # though after its spike it stayed below both good trials at every step
+    good = [
+        g.intermediate_values for g in optuna.load_study(study_name="s", storage=_storage(url)).trials[:2]
+    ]
+    assert all(t.intermediate_values[e] < min(g[e] for g in good) for e in range(3, EPOCHS + 1))
+
+
+def _storage(url: str) -> Any:
+    from roboaux_lab.tune import optuna_storage
+
+    return optuna_storage(url)
+
+
+def test_the_warm_up_delays_the_first_check(tmp_path: Path, url: str) -> None:
+    # the spike at epoch 2 is inside a warm-up of 4: no check there or at 3; pruned at 4
+    t = _last(tmp_path, url, compare="current", n_warmup_steps=4)
+    assert t.state == State.PRUNED and t.user_attrs["pruned_reason"] == "pruned at epoch 4"
+
+
+def test_the_interval_skips_checks(tmp_path: Path, url: str) -> None:
+    # checks at 2 (the spike: alive) and 2 + 3 = 5, not at 3 or 4
+    t = _last(tmp_path, url, compare="current", interval_steps=3)
+    assert t.state == State.PRUNED and t.user_attrs["pruned_reason"] == "pruned at epoch 5"
+
+
+def test_a_resumed_tuner_prunes_by_the_changed_setting(tmp_path: Path, url: str) -> None:
+    first = Tuner(_sweep(tmp_path, compare="best"), url, FakeExecutor(url, spiky), parallel=1)
+    study = first.run(max_polls=23)  # killed while the spiky trial is past its spike, alive under best
+    t = study.get_trials()[2]
+    assert t.state == State.RUNNING and 3 in t.intermediate_values and EPOCHS not in t.intermediate_values
+    # the same sweep with compare changed: the sweep's identity holds, the tuner resumes
+    again = _sweep(tmp_path, name="s2", compare="current")
+    assert again.store_name == "s"
+    trials = Tuner(again, url, FakeExecutor(url, spiky), parallel=1).run().get_trials()
+    assert len(trials) == 3 and trials[2].state == State.PRUNED
+    assert trials[2].user_attrs["pruned_reason"] == f"pruned at epoch {max(t.intermediate_values) + 1}"
+
+
+def _study(direction: str, curves: list[list[float]]) -> optuna.Study:
+    study = optuna.create_study(direction=direction)
+    for values in curves:
+        iv = dict(enumerate(values))
+        study.add_trial(optuna.trial.create_trial(value=values[-1], intermediate_values=iv))
+    return study
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0], ids=["maximize", "minimize"])
+def test_the_pruner_alone_both_directions(sign: float) -> None:
+    done = [[sign * v for v in (0.2, 0.5, 0.6)], [sign * v for v in (0.3, 0.4, 0.7)]]
+    study = _study("maximize" if sign > 0 else "minimize", done)
+    pruner = CurrentPercentilePruner(n_startup_trials=2)
+    live = study.ask()
+    verdicts = []
+    for step, v in enumerate((0.9, 0.1, math.nan)):
+        live.report(sign * v, step)
+        verdicts.append(pruner.prune(study, study.get_trials(deepcopy=False)[-1]))
+    # the spike is above the median; 0.1 below it, though the best so far (0.9) is not; NaN: pruned
+    assert verdicts == [False, True, True]
+    best = optuna.pruners.MedianPruner(n_startup_trials=2)
+    assert not best.prune(study, _study_trial(study, sign, (0.9, 0.1)))
+
+
+def _study_trial(study: optuna.Study, sign: float, values: tuple[float, ...]) -> optuna.trial.FrozenTrial:
+    t = study.ask()
+    for step, v in enumerate(values):
+        t.report(sign * v, step)
+    return study.get_trials(deepcopy=False)[-1]
+
+
+def test_compare_defaults_to_current_and_picks_the_class(tmp_path: Path) -> None:
+    spec = load_sweep(write_sweep(tmp_path, good_sweep(pruner="median")))
+    assert spec.pruner.settings["compare"] == "current"
+    assert isinstance(make_pruner(spec.pruner), CurrentPercentilePruner)
+    best = load_sweep(write_sweep(tmp_path, good_sweep(pruner={"name": "median", "compare": "best"})))
+    assert type(make_pruner(best.pruner)) is optuna.pruners.MedianPruner
+
+
+@pytest.mark.parametrize("value", ["worst", 1, True])
+def test_a_bad_compare_fails_in_one_line(tmp_path: Path, value: Any) -> None:
+    path = write_sweep(tmp_path, good_sweep(pruner={"name": "median", "compare": value}))
+    with pytest.raises(
+        StudyError, match=r"x\.toml: pruner\.compare: unknown compare .*; valid: current, best$"
+    ):
+        load_sweep(path)
