@@ -35,14 +35,15 @@ import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from concurrent.futures import ProcessPoolExecutor, as_completed  # noqa: E402
-from dataclasses import asdict, dataclass  # noqa: E402
+from dataclasses import asdict  # noqa: E402
 from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from learning_stats import PROFILES, SB3, Run, summarise, variant_name  # noqa: E402
+
 ENV_ID = "HalfCheetah-v5"
-PROFILES = ("sb3", "thesis", "code")
-SB3 = "SB3 DDPG"
 TARGET = 0.8  # roboaux sb3 mean >= TARGET x SB3 mean
 EVAL_EPISODES = 3
 EVAL_SEED_OFFSET = 1_000_003  # as roboaux_lab.train.loop
@@ -71,16 +72,6 @@ REMAINING = (
     "roboaux one torch and one numpy generator per member)",
     "SB3 steps its env through Monitor + DummyVecEnv; both use roboaux make_env",
 )
-
-
-@dataclass
-class Run:
-    name: str  # SB3, or a roboaux profile
-    seed: int
-    final: float  # mean return of the last 100 training episodes
-    episodes: int
-    eval_return: float
-    seconds: float
 
 
 def _threads() -> None:
@@ -158,63 +149,6 @@ def run_sb3(seed: int, steps: int) -> list[Run]:
     return [Run(SB3, seed, final, len(rets), float(ev), seconds)]
 
 
-# --- statistics -------------------------------------------------------------------------------
-
-
-def bootstrap_mean_ci(x: np.ndarray, rng: np.random.Generator, n: int = 10_000) -> tuple[float, float]:
-    """95% percentile bootstrap CI of the mean over seeds."""
-    idx = rng.integers(0, len(x), size=(n, len(x)))
-    means = x[idx].mean(1)
-    lo, hi = np.percentile(means, [2.5, 97.5])
-    return float(lo), float(hi)
-
-
-def bootstrap_ratio_ci(
-    a: np.ndarray, b: np.ndarray, rng: np.random.Generator, n: int = 10_000
-) -> tuple[float, float]:
-    """95% percentile bootstrap CI of mean(a) / mean(b), seeds resampled on each side."""
-    ma = a[rng.integers(0, len(a), size=(n, len(a)))].mean(1)
-    mb = b[rng.integers(0, len(b), size=(n, len(b)))].mean(1)
-    lo, hi = np.percentile(ma / mb, [2.5, 97.5])
-    return float(lo), float(hi)
-
-
-def variant_name(profile: str, sets: dict[str, str]) -> str:
-    """``thesis+bf16`` for the thesis profile with net.matmul=bf16: the set values, joined."""
-    return "+".join([profile, *sets.values()])
-
-
-def summarise(runs: list[Run], variants: dict[str, str] | None = None) -> dict[str, Any]:
-    """Per run name: mean and 95% CI; the profiles' ratio to SB3; each variant's ratio to its
-    profile (``variants``: variant name -> profile)."""
-    rng = np.random.default_rng(0)
-    by: dict[str, list[Run]] = {}
-    for r in runs:
-        by.setdefault(r.name, []).append(r)
-    out: dict[str, Any] = {}
-    for name, rs in by.items():
-        x = np.array([r.final for r in sorted(rs, key=lambda r: r.seed)])
-        ok = x[np.isfinite(x)]
-        ci = bootstrap_mean_ci(ok, rng) if len(ok) > 1 else (float("nan"), float("nan"))
-        out[name] = {"mean": float(ok.mean()) if len(ok) else float("nan"), "ci95": ci, "runs": len(ok)}
-    if SB3 in by:
-        ref = np.array([r.final for r in by[SB3]])
-        for name in PROFILES:
-            if name in by:
-                mine = np.array([r.final for r in by[name]])
-                ratio = float(mine.mean() / ref.mean())
-                ci = bootstrap_ratio_ci(mine, ref, rng) if len(mine) > 1 else (float("nan"), float("nan"))
-                out[name]["ratio_to_sb3"] = ratio
-                out[name]["ratio_ci95"] = ci
-    for name, base in (variants or {}).items():
-        if name in by and base in by:
-            mine = np.array([r.final for r in by[name]])
-            ref = np.array([r.final for r in by[base]])
-            ci = bootstrap_ratio_ci(mine, ref, rng) if len(mine) > 1 else (float("nan"), float("nan"))
-            out[name].update(base=base, ratio_to_base=float(mine.mean() / ref.mean()), ratio_to_base_ci95=ci)
-    return out
-
-
 # --- the run ----------------------------------------------------------------------------------
 
 
@@ -262,7 +196,8 @@ def report(runs: list[Run], summary: dict[str, Any], seeds: list[int], steps: in
         print(
             f"\n{n} vs {sm['base']}: mean {sm['mean']:,.0f} [{sm['ci95'][0]:,.0f}, {sm['ci95'][1]:,.0f}] vs "
             f"{base['mean']:,.0f} [{base['ci95'][0]:,.0f}, {base['ci95'][1]:,.0f}]; ratio of the means "
-            f"{sm['ratio_to_base']:.2f} [{lo:.2f}, {hi:.2f}]"
+            f"{sm['ratio_to_base']:.2f} [{lo:.2f}, {hi:.2f}]; difference {sm['diff_to_base']:,.0f} "
+            f"[{sm['diff_to_base_ci95'][0]:,.0f}, {sm['diff_to_base_ci95'][1]:,.0f}]"
             + (
                 " (a mean <= 0: the ratio does not measure closeness)"
                 if min(sm["mean"], base["mean"]) <= 0
