@@ -6,6 +6,7 @@ epoch it is pruned at; a tuner resumed with the setting changed prunes by the ne
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -138,3 +139,41 @@ def test_a_bad_compare_fails_in_one_line(tmp_path: Path, value: Any) -> None:
         StudyError, match=r"x\.toml: pruner\.compare: unknown compare .*; valid: current, best$"
     ):
         load_sweep(path)
+
+
+def _bench() -> Any:
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[2] / "bench" / "pruning.py"
+    spec = importlib.util.spec_from_file_location("bench_pruning", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_bench_replay_judges_a_trial_only_against_those_completed_before_it() -> None:
+    bench = _bench()
+    good = [0.5, 0.6, 0.7, 0.8]
+    bad = [0.9, 0.1, 0.1, 0.1]  # a spike, then below every good trial
+    study = optuna.create_study(direction="maximize")
+    for values in (bad, good, good, bad):  # epochs from 1, as the tuner reports them
+        iv = {e: v for e, v in enumerate(values, start=1)}
+        study.add_trial(optuna.trial.create_trial(value=values[-1], intermediate_values=iv))
+    stored = study.get_trials()
+    settings = load_settings({"n_startup_trials": 1, "n_warmup_steps": 2})
+    pruners = {r.split(" (")[0]: p for r, p in bench.rules(settings).items()}
+    current = bench.replay("s", optuna.study.StudyDirection.MAXIMIZE, stored, pruners["median current"])
+    # the first bad trial had nothing completed before it: kept; the last is cut at the warm-up's end
+    # (epoch 2), below the median of the three completed before it
+    assert current == {3: 2}
+    assert bench.replay("s", optuna.study.StudyDirection.MAXIMIZE, stored, pruners["median best"]) == {}
+    o = bench.outcome("current", stored, current, True)
+    assert (o.epochs, o.epochs_unpruned, o.best_survives) == (3 * 4 + 2, 4 * 4, True)
+
+
+def load_settings(median: dict[str, Any]) -> Any:
+    from roboaux_lab.studies.sweep_search import PRUNERS, Settings
+
+    return Settings("median", dict(PRUNERS["median"]) | median)
