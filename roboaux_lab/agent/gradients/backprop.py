@@ -25,9 +25,49 @@ from torch import Tensor
 from roboaux_lab.agent import kernels
 from roboaux_lab.stacked import LN_EPS, Params, linear
 
+Input = Tensor | tuple[Tensor, ...]
+"""A layer's input (N, B, in): one tensor, or parts stacked on the member axis. Parts save the
+torch.cat of observation batches that several networks read (the 4S pass reads [s', s, s, s']):
+each part gets its own baddbmm and bmm, whose bits per member are those of one call."""
+
+
+def member_rows(x: Input, a: int, b: int) -> Input:
+    """Members [a, b) of an input (parts sliced, a single remaining part unwrapped)."""
+    if isinstance(x, Tensor):
+        return x[a:b]
+    out, o = [], 0
+    for part in x:
+        n = part.shape[0]
+        lo, hi = max(a, o), min(b, o + n)
+        if lo < hi:
+            out.append(part[lo - o : hi - o])
+        o += n
+    return out[0] if len(out) == 1 else tuple(out)
+
+
+def _members(x: Input) -> int:
+    return x.shape[0] if isinstance(x, Tensor) else sum(p.shape[0] for p in x)
+
+
+def _linear(x: Input, w: Tensor, b: Tensor) -> Tensor:
+    """:func:`~roboaux_lab.stacked.linear` of an input, a part at a time into one output."""
+    if isinstance(x, Tensor):
+        return linear(x, w, b)
+    if w.shape[-1] == 1:  # the product-and-sum path: no parts
+        return linear(torch.cat(x), w, b)
+    if _members(x) != w.shape[0]:
+        raise ValueError(f"input parts of {_members(x)} members for {w.shape[0]} weights")
+    h = torch.empty(w.shape[0], x[0].shape[1], w.shape[-1])
+    o = 0
+    for part in x:
+        n = part.shape[0]
+        torch.baddbmm(b[o : o + n], part, w[o : o + n], out=h[o : o + n])
+        o += n
+    return h
+
 
 class BlockCache(NamedTuple):
-    x: Tensor
+    x: Input
     h: Tensor
     xhat: Tensor | None  # the torch path's normalised h (None: no LayerNorm, or the C path)
     mean: Tensor | None  # LN's statistics (None: no LayerNorm)
@@ -35,10 +75,10 @@ class BlockCache(NamedTuple):
     out: Tensor
 
 
-def block_fwd(p: Params, name: str, x: Tensor) -> tuple[Tensor, BlockCache]:
+def block_fwd(p: Params, name: str, x: Input) -> tuple[Tensor, BlockCache]:
     """ReLU(LN(x W + b) * gamma + beta), as :func:`roboaux_lab.stacked.block` (bit for bit on
     the torch path)."""
-    h = linear(x, p[f"{name}.w"], p[f"{name}.b"])
+    h = _linear(x, p[f"{name}.w"], p[f"{name}.b"])
     g = p.get(f"{name}.ln_g")
     if g is None:
         out = torch.relu(h)
@@ -53,7 +93,7 @@ def block_fwd(p: Params, name: str, x: Tensor) -> tuple[Tensor, BlockCache]:
 
 
 def linear_bwd(
-    x: Tensor,
+    x: Input,
     w: Tensor,
     gy: Tensor,
     grads: dict[str, Tensor] | None,
@@ -69,16 +109,30 @@ def linear_bwd(
     """
     one_wide = w.shape[-1] == 1  # the forward's product-and-sum path (see stacked.linear)
     if grads is not None:
-        xr, gr = (x, gy) if rows is None else (x[:, :rows], gy[:, :rows])
+        gr = gy if rows is None else gy[:, :rows]
         kb, kw = f"{name}.b", f"{name}.w"
         if bias_grad is None:
             grads[kb] = torch.sum(gr, 1, keepdim=True, out=grads.get(kb))
         else:
             _store(grads, kb, bias_grad)
         dw = grads.get(kw)
-        if one_wide:
+        if not isinstance(x, Tensor):
+            if dw is None:
+                dw = torch.empty(w.shape)
+            o = 0
+            for part in x:  # one product per part, into its members' rows of dW
+                n, xp = part.shape[0], part if rows is None else part[:, :rows]
+                if one_wide:
+                    _store({kw: dw[o : o + n]}, kw, (xp * gr[o : o + n]).sum(1).unsqueeze(-1))
+                else:
+                    torch.bmm(xp.transpose(1, 2), gr[o : o + n], out=dw[o : o + n])
+                o += n
+            grads[kw] = dw
+        elif one_wide:
+            xr = x if rows is None else x[:, :rows]
             _store(grads, kw, (xr * gr).sum(1).unsqueeze(-1))
         else:
+            xr = x if rows is None else x[:, :rows]
             grads[kw] = torch.bmm(xr.transpose(1, 2), gr, out=dw)
     if not need_input:
         return None
@@ -131,13 +185,14 @@ def _store(grads: dict[str, Tensor], key: str, value: Tensor) -> None:
         dest.copy_(value)
 
 
-def representation_fwd(p: Params, x: Tensor) -> tuple[Tensor, list[BlockCache]]:
+def representation_fwd(p: Params, x: Input) -> tuple[Tensor, list[BlockCache]]:
     caches = []
     i = 0
     while f"repr.{i}.w" in p:
         x, c = block_fwd(p, f"repr.{i}", x)
         caches.append(c)
         i += 1
+    assert isinstance(x, Tensor), "a representation needs at least one layer"
     return x, caches
 
 

@@ -125,8 +125,7 @@ class ManualPath:
         assert main_adam is not None, "an aux group's path has no main step"
         n, width = b.obs0.shape[1], cfg.net.width
         with torch.no_grad():
-            obs4 = torch.cat([b.obs1, b.obs0, b.obs0, b.obs1])
-            z4, tape = bp.representation_fwd(self.reprs, obs4)
+            z4, tape = bp.representation_fwd(self.reprs, (b.obs1, b.obs0, b.obs0, b.obs1))  # parts: no cat
             z_pi = z4[: 2 * s]
             mu2 = bp.actor_head_fwd(self.actor_heads, z_pi)  # [mu'(s'), mu(s)]
             mu = mu2[s:]
@@ -210,7 +209,7 @@ class ManualPath:
         with torch.no_grad():
             x = _inputs(b, names)
             owner_repr = self.owner_repr if self.owner_repr is not None else self._owner_views()
-            z, tape = bp.representation_fwd(owner_repr, torch.cat([x] * k) if k > 1 else x)
+            z, tape = bp.representation_fwd(owner_repr, (x,) * k if k > 1 else x)
             # owners on a leading axis (k, S, ...): the batch data broadcast over it, unrepeated
             zs = dict(zip(names, z.view(k, s, *z.shape[1:]).split(b.obs0.shape[1], 2), strict=True))
             t = PairTerms(
@@ -257,7 +256,7 @@ def _rows(p: Params, a: int, b: int | None = None) -> Params:
 
 
 def _cache_rows(c: bp.BlockCache, a: int, b: int) -> bp.BlockCache:
-    return type(c)(*(None if t is None else t[a:b] for t in c))  # type: ignore[arg-type]
+    return type(c)(bp.member_rows(c.x, a, b), *(None if t is None else t[a:b] for t in c[1:]))  # type: ignore[arg-type]
 
 
 def _inputs(b: TrainBatch, names: list[str]) -> Tensor:

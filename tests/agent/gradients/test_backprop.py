@@ -39,3 +39,33 @@ def test_the_heads_forward_is_the_networks(kernel_path: str) -> None:
     assert torch.equal(bp.actor_head_fwd(p, z), actor_head(p, z))
     q, _, _ = bp.critic_head_fwd(p, torch.cat([z, a], -1))
     torch.testing.assert_close(q, critic_head(p, z, a), rtol=1e-5, atol=1e-6)
+
+
+def test_an_input_in_member_parts_gives_the_concatenated_input_s_bits(kernel_path: str) -> None:
+    """The 4S pass reads [s', s, s, s'] as parts (no cat): its output, its row-limited gradients
+    and a members' slice of its cache are those of the concatenated input, bit for bit."""
+    gens = [torch.Generator().manual_seed(s) for s in range(6)]
+    p: dict[str, Tensor] = {}
+    dense_block(p, "l", 37, 16, gens, layer_norm=True)
+    p = {k: v + 0.1 * torch.randn(v.shape) for k, v in p.items()}
+    o0, o1 = torch.randn(2, 9, 37), torch.randn(2, 9, 37)
+    parts, whole = (o1, o0, o0), torch.cat([o1, o0, o0])
+    gy = torch.randn(6, 9, 16)
+    outs, grads = [], []
+    for x in (parts, whole):
+        out, cache = bp.block_fwd(p, "l", x)
+        g: dict[str, Tensor] = {}
+        bp.block_bwd(p, "l", cache, gy, g, need_input=False, rows=5)
+        sub: dict[str, Tensor] = {}  # members [1, 4): parts (o1[1:], o0, o0[:1]) of the cache
+        rows = {k: v[1:4] for k, v in p.items()}
+        c = cache._replace(x=bp.member_rows(cache.x, 1, 4), h=cache.h[1:4], out=cache.out[1:4],
+                           mean=None if cache.mean is None else cache.mean[1:4],
+                           rstd=None if cache.rstd is None else cache.rstd[1:4],
+                           xhat=None if cache.xhat is None else cache.xhat[1:4])  # fmt: skip
+        bp.block_bwd(rows, "l", c, gy[1:4], sub, need_input=False)
+        outs.append(out)
+        grads.append([g[k] for k in p] + [sub[k] for k in p])
+    assert isinstance(bp.member_rows(parts, 1, 4), tuple) and torch.equal(bp.member_rows(parts, 2, 4), o0)
+    assert torch.equal(outs[0], outs[1])
+    for a, b in zip(*grads, strict=True):
+        assert torch.equal(a, b)
