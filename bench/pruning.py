@@ -30,8 +30,10 @@ from typing import Any
 
 import optuna
 
+from roboaux_lab.studies.errors import StudyError
 from roboaux_lab.studies.sweep import load_sweep
 from roboaux_lab.studies.sweep_search import PRUNERS, Settings
+from roboaux_lab.tune.errors import TuneError
 from roboaux_lab.tune.space import make_pruner
 
 State = optuna.trial.TrialState
@@ -154,7 +156,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study, pruner = open_study(args.target, args.db, args.study, args.studies_dir)
+    try:
+        study, pruner = open_study(args.target, args.db, args.study, args.studies_dir)
+    except (StudyError, TuneError) as e:
+        raise SystemExit(str(e)) from None
+    except KeyError:  # Optuna's: no such study in the storage
+        raise SystemExit(f"{args.target}: no Optuna study of that sweep beside the store (--db?)") from None
     done = [t for t in study.get_trials(deepcopy=False, states=(State.COMPLETE,)) if t.intermediate_values]
     if not done:
         print(f"{study.study_name}: no complete trial with a curve to replay", file=sys.stderr)
