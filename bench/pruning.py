@@ -2,7 +2,7 @@
 curves replayed under several pruners, and what each would have cut.
 
     .venv/bin/python bench/pruning.py SWEEP_OR_JOURNAL [--db URL] [--study NAME]
-                                      [--studies-dir studies] [--json PATH]
+                                      [--studies-dir studies] [--as-run] [--json PATH]
 
 SWEEP_OR_JOURNAL: a sweep name or file (its Optuna study beside the store ``--db``), or an Optuna
 journal file (``db/roboaux.optuna.journal``, or a copy of it; its study is ``--study`` or its only
@@ -15,8 +15,9 @@ reports its curve epoch by epoch and stops at the first epoch the pruner says so
 (``trial.should_prune()``), so it is judged only against the trials completed before it in the
 replay (a trial the rule pruned is no reference for later ones, as in a sweep that ran the rule).
 Saved time counts epochs (each taken to cost the same): a trial pruned at epoch e trained e of its
-epochs. What the replay cannot tell: the sampler would have drawn other trials after a pruning,
-and with ``--workers 2`` a trial's early epochs were judged against fewer completed trials.
+epochs. ``--as-run`` replays again on the sweep's own timeline (:func:`replay_as_run`): with
+``--workers 2`` a trial's early epochs were judged against fewer completed trials. What no replay
+can tell: the sampler would have drawn other trials after a pruning.
 """
 
 from __future__ import annotations
@@ -89,6 +90,38 @@ def replay(
     return pruned
 
 
+def replay_as_run(
+    name: str, direction: optuna.study.StudyDirection, trials: list[optuna.trial.FrozenTrial], pruner: Any
+) -> dict[int, int]:
+    """As :func:`replay`, on the sweep's own timeline: each trial asked at its stored start, its
+    epochs spread evenly up to its stored completion, so that an epoch is judged only against the
+    trials completed by then (with ``--workers 2``, fewer than in completion order)."""
+    study = optuna.create_study(study_name=name, direction=direction, pruner=pruner)
+    events: list[tuple[float, int, int, int]] = []  # (time, ask 0 | report 1 | tell 2, trial, epoch)
+    for i, t in enumerate(trials):
+        assert t.datetime_start is not None and t.datetime_complete is not None
+        start, end = t.datetime_start.timestamp(), t.datetime_complete.timestamp()
+        last = max(t.intermediate_values)
+        events += [(start, 0, i, 0), (end, 2, i, last)]
+        events += [(start + (end - start) * e / last, 1, i, e) for e in t.intermediate_values]
+    live: dict[int, optuna.Trial] = {}
+    pruned: dict[int, int] = {}
+    for _, kind, i, epoch in sorted(events):
+        stored = trials[i]
+        if stored.number in pruned:
+            continue
+        if kind == 0:
+            live[i] = study.ask()
+        elif kind == 1:
+            live[i].report(stored.intermediate_values[epoch], epoch)
+            if live[i].should_prune():
+                pruned[stored.number] = epoch
+                study.tell(live[i], state=State.PRUNED)
+        else:
+            study.tell(live[i], stored.value)
+    return pruned
+
+
 def outcome(
     rule: str, trials: list[optuna.trial.FrozenTrial], pruned: dict[int, int], maximize: bool
 ) -> Outcome:
@@ -153,6 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--db", default=None, help="the run store (for a sweep name; default: ROBOAUX_DB or db/)")
     ap.add_argument("--study", default=None, help="the study in the journal (default: its only one)")
     ap.add_argument("--studies-dir", type=Path, default=Path("studies"))
+    ap.add_argument("--as-run", action="store_true", help="also replay on the sweep's own timeline")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -176,8 +210,17 @@ def main(argv: list[str] | None = None) -> int:
     order = ", ".join(str(t.number) for t in done)
     print(f"{study.study_name}: {len(done)} complete trials replayed in the order they completed ({order})")
     print(table(outcomes, ranked[0], [t.number for t in ranked[:3]]))
+    result: dict[str, Any] = {"completed_order": [asdict(o) for o in outcomes]}
+    if args.as_run:
+        timed = [
+            outcome(rule, done, replay_as_run(study.study_name, study.direction, done, p), maximize)
+            for rule, p in rules(pruner).items()  # fresh pruners: Hyperband keeps state
+        ]
+        print("\nOn the sweep's own timeline (each epoch against the trials completed by then):\n")
+        print(table(timed, ranked[0], [t.number for t in ranked[:3]]).split("\n", 2)[2])
+        result["as_run"] = [asdict(o) for o in timed]
     if args.json:
-        args.json.write_text(json.dumps([asdict(o) for o in outcomes], indent=2))
+        args.json.write_text(json.dumps(result, indent=2))
     return 0
 
 

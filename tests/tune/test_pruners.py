@@ -177,3 +177,25 @@ def load_settings(median: dict[str, Any]) -> Any:
     from roboaux_lab.studies.sweep_search import PRUNERS, Settings
 
     return Settings("median", dict(PRUNERS["median"]) | median)
+
+
+def test_the_bench_as_run_replay_judges_an_epoch_against_the_trials_completed_by_then() -> None:
+    import datetime as dt
+
+    bench = _bench()
+    t0 = dt.datetime(2026, 1, 1)
+
+    def frozen(number: int, start: float, end: float, values: list[float]) -> optuna.trial.FrozenTrial:
+        at = [t0 + dt.timedelta(seconds=s) for s in (start, end)]
+        iv = {e: v for e, v in enumerate(values, start=1)}
+        return optuna.trial.FrozenTrial(
+            number, State.COMPLETE, values[-1], at[0], at[1], {}, {}, {}, {}, iv, number
+        )
+
+    # B runs beside A: its epochs 2 and 3 (at 60 and 85 s) come before A completes (100 s)
+    trials = [frozen(0, 0, 100, [0.5, 0.6, 0.7, 0.8]), frozen(1, 10, 110, [0.9, 0.1, 0.1, 0.1])]
+    settings = load_settings({"n_startup_trials": 1, "n_warmup_steps": 2})
+    median = next(p for r, p in bench.rules(settings).items() if r.startswith("median current"))
+    assert bench.replay("s", optuna.study.StudyDirection.MAXIMIZE, trials, median) == {1: 2}
+    median = next(p for r, p in bench.rules(settings).items() if r.startswith("median current"))
+    assert bench.replay_as_run("s", optuna.study.StudyDirection.MAXIMIZE, trials, median) == {1: 4}
