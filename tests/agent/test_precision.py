@@ -201,6 +201,19 @@ def test_a_bf16_pack_trains_each_member_its_solo_curve(gradient_path: str) -> No
 
 
 @needs_bf16
+def test_a_mixed_bf16_pack_trains_each_member_its_solo_curve() -> None:
+    arms = [["caus"], [], ["prop", "tc"], ["caus"]]  # one main step, an aux step per arm
+    wide = {"net__width": 64, "ddpg__batch_size": 64, "net__matmul": "bf16"}
+    cfgs = [tiny(seed=s, aux__losses=a, **wide) for s, a in enumerate(arms)]
+    pack = MemorySink()
+    train_pack(cfgs, pack)
+    for member, cfg in enumerate(cfgs):
+        solo = MemorySink()
+        train_pack([cfg], solo)
+        assert_same(curves(pack, member), curves(solo, 0))
+
+
+@needs_bf16
 def test_torch_sends_a_product_to_onednn_only_above_gemm_min() -> None:
     """The size rule check_shapes relies on: at GEMM_MIN a product stays fp32, above it bf16."""
     m, k = 16, 16
