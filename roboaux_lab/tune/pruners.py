@@ -54,11 +54,8 @@ class CurrentPercentilePruner(BasePruner):
                 "need n_startup_trials >= 0, n_warmup_steps >= 0, interval_steps >= 1, n_min_trials >= 1"
             )
         self.percentile, self.n_startup_trials = percentile, n_startup_trials
-        self.n_warmup_steps, self.interval_steps, self.n_min_trials = (
-            n_warmup_steps,
-            interval_steps,
-            n_min_trials,
-        )
+        self.n_warmup_steps, self.interval_steps = n_warmup_steps, interval_steps
+        self.n_min_trials = n_min_trials
 
     def prune(self, study: optuna.study.Study, trial: optuna.trial.FrozenTrial) -> bool:
         completed = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))

@@ -199,3 +199,37 @@ def test_the_bench_as_run_replay_judges_an_epoch_against_the_trials_completed_by
     assert bench.replay("s", optuna.study.StudyDirection.MAXIMIZE, trials, median) == {1: 2}
     median = next(p for r, p in bench.rules(settings).items() if r.startswith("median current"))
     assert bench.replay_as_run("s", optuna.study.StudyDirection.MAXIMIZE, trials, median) == {1: 4}
+
+
+@pytest.mark.parametrize(
+    ("startup", "warmup", "interval", "n_min"), [(0, 0, 1, 1), (2, 3, 2, 1), (1, 1, 3, 3), (3, 5, 1, 2)]
+)
+def test_on_rising_curves_current_and_optunas_best_agree(
+    startup: int, warmup: int, interval: int, n_min: int
+) -> None:
+    # a rising curve's best so far is its current value: every other rule (startup, warm-up,
+    # interval with missing steps, n_min_trials) must then give Optuna's verdicts, step by step
+    import numpy as np
+
+    rng = np.random.default_rng(startup * 100 + warmup * 10 + interval)
+    study = optuna.create_study(direction="maximize")
+    ours = CurrentPercentilePruner(
+        n_startup_trials=startup, n_warmup_steps=warmup, interval_steps=interval, n_min_trials=n_min
+    )
+    optunas = optuna.pruners.MedianPruner(startup, warmup, interval, n_min_trials=n_min)
+    agreed = pruned = 0
+    for _ in range(20):
+        steps = sorted(rng.choice(30, size=int(rng.integers(5, 30)), replace=False).tolist())
+        # rising at rates that cross: a trial below the median at one step may be above at the next
+        values = np.cumsum(rng.uniform(0.0, 2.0, len(steps))) * rng.uniform(0.5, 1.5)
+        live = study.ask()
+        for step, v in zip(steps, values, strict=True):
+            live.report(float(v), step)
+            frozen = study.get_trials(deepcopy=False)[-1]
+            verdict = ours.prune(study, frozen)
+            assert verdict == optunas.prune(study, frozen), (steps, step)
+            agreed, pruned = agreed + 1, pruned + verdict
+            if verdict:
+                break
+        study.tell(live, state=State.PRUNED) if verdict else study.tell(live, float(values[-1]))
+    assert pruned > 0 and agreed > pruned  # the rules were exercised both ways
