@@ -13,7 +13,8 @@ rule's REAL pruner class (Optuna's MedianPruner for ``median best``, ours for ``
 both with the sweep's median settings; Optuna's HyperbandPruner; NopPruner): each trial is asked,
 reports its curve epoch by epoch and stops at the first epoch the pruner says so
 (``trial.should_prune()``), so it is judged only against the trials completed before it in the
-replay (a trial the rule pruned is no reference for later ones, as in a sweep that ran the rule).
+replay (a trial the rule pruned ends PRUNED, not COMPLETE, as in a sweep that ran the rule: the
+median then leaves it out; Hyperband's rungs count it, as its class does).
 Saved time counts epochs (each taken to cost the same): a trial pruned at epoch e trained e of its
 epochs. ``--as-run`` replays again on the sweep's own timeline (:func:`replay_as_run`): with
 ``--workers 2`` a trial's early epochs were judged against fewer completed trials. What no replay
