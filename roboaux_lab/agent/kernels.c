@@ -158,3 +158,16 @@ void gather_norm(long n, long d, const float *const *rows, long per, long member
         }
     }
 }
+
+/* out[m, i] = g[m, i] + f[m, i] * (coef[i] * scale[m]): the critic's L2 term added to its flat
+ * gradient (rows of member strides gs, fs; out contiguous), as torch.addcmul(g, f, coef * scale)
+ * computes it (coef * scale rounded, then one fused multiply-add), so the same bits. */
+void l2_grad(long n, long w, const float *restrict g, long gs, const float *restrict f, long fs,
+             const float *restrict coef, const float *restrict scale, float *restrict out) {
+    for (long m = 0; m < n; m++) {
+        const float *gm = g + m * gs, *fm = f + m * fs;
+        float *o = out + m * w;
+        const float s = scale[m];
+        for (long i = 0; i < w; i++) o[i] = fmaf(fm[i], coef[i] * s, gm[i]);
+    }
+}

@@ -119,6 +119,8 @@ def library() -> ctypes.CDLL | None:
         lib.ln_relu_bwd.restype = None
         lib.gather_norm.argtypes = [i, i, p, i, i, p, p, f, p]
         lib.gather_norm.restype = None
+        lib.l2_grad.argtypes = [i, i, p, i, p, i, p, p, p]
+        lib.l2_grad.restype = None
         _lib = lib
         return _lib
     warnings.warn(f"roboaux: {unavailable()}", RuntimeWarning, stacklevel=2)
@@ -139,9 +141,8 @@ def reset() -> None:
 
 
 def _check(t: Tensor, name: str) -> None:
-    import torch
-
-    if t.dtype != torch.float32 or not t.is_contiguous() or t.device.type != "cpu":
+    # the cheapest tests first (each call is ~1 us of an update's ~30): is_cpu, not device.type
+    if not (t.is_cpu and t.is_contiguous() and t.dtype == _f32()):
         raise ValueError(
             f"{name}: the C kernels need contiguous float32 on the CPU, got {t.dtype} {t.stride()} {t.device}"
         )
@@ -149,13 +150,24 @@ def _check(t: Tensor, name: str) -> None:
 
 def _member_stride(t: Tensor, name: str, n: int, d: int) -> int:
     """Member stride of an (n, 1, d) parameter view whose rows are contiguous."""
-    import torch
-
-    if t.dtype != torch.float32 or t.stride(-1) != 1 or t.device.type != "cpu":
+    if not (t.is_cpu and t.dtype == _f32() and t.stride(-1) == 1):
         raise ValueError(f"{name}: the C kernels need float32 CPU rows of stride 1, got {t.stride()}")
-    if tuple(t.shape) != (n, 1, d):
+    if t.shape != (n, 1, d):
         raise ValueError(f"{name}: shape {tuple(t.shape)}, the kernels need {(n, 1, d)}")
     return t.stride(0)
+
+
+_F32: object = None
+
+
+def _f32() -> object:
+    """torch.float32, imported on first use (this module loads without torch)."""
+    global _F32
+    if _F32 is None:
+        import torch
+
+        _F32 = torch.float32
+    return _F32
 
 
 def ln_relu_fwd(
@@ -266,4 +278,23 @@ def gather_norm(
             raise ValueError(f"norm {tuple(mean_t.shape)} does not fit {n} rows of {d} in blocks of {per}")
         mean, inv = mean_t.data_ptr(), inv_t.data_ptr()
     lib.gather_norm(n, d, rows.ctypes.data, per, members, mean, inv, clip, out.data_ptr())
+    return out
+
+
+def l2_grad(lib: ctypes.CDLL, g: Tensor, f: Tensor, coef: Tensor, scale: Tensor) -> Tensor:
+    """g + f * (coef * scale) for g, f (N, W) rows of stride 1, coef (W,), scale (N,) per member:
+    torch.addcmul(g, f, coef * scale[:, None])'s bits, in one pass and one new tensor."""
+    import torch
+
+    n, w = g.shape
+    for t, name in ((g, "g"), (f, "f")):
+        if not (t.is_cpu and t.dtype == _f32() and t.stride(-1) == 1) or t.shape != (n, w):
+            raise ValueError(f"{name}: float32 CPU rows (N, W) = {(n, w)} of stride 1 needed, got {t.shape}")
+    _check(coef, "coef")
+    _check(scale, "scale")
+    if coef.shape != (w,) or scale.shape != (n,):
+        raise ValueError(f"coef {tuple(coef.shape)} / scale {tuple(scale.shape)} do not fit {(n, w)}")
+    out = torch.empty(n, w)
+    lib.l2_grad(n, w, g.data_ptr(), g.stride(0), f.data_ptr(), f.stride(0), coef.data_ptr(), scale.data_ptr(),
+                out.data_ptr())  # fmt: skip
     return out

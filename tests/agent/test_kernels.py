@@ -164,3 +164,30 @@ def test_parameter_gradients_land_in_flat_views_with_the_same_bits(lib: object) 
     assert torch.isnan(flat[:, 3 * 64 :]).all()  # nothing written past the views
     with pytest.raises(ValueError, match="one member stride"):
         kernels.ln_relu_bwd(lib, gy, out, h, mean, rstd, gamma, 7, True, (dest[0], dest[1], pg[2]))  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("width", [26752, 19])  # Humanoid's critic representation; a scalar tail
+def test_l2_grad_is_addcmul_of_the_scaled_coefficients(lib: object, width: int) -> None:
+    bank = torch.randn(3, 2 * width + 16)
+    f = bank[:, 16 : 16 + width]  # a bank's rows: member stride != width
+    g, coef, scale = torch.randn(3, width) * 1e-3, torch.zeros(width), torch.rand(3) * 7
+    coef[: width // 2] = 0.005
+    want = torch.addcmul(g, f, coef * scale.unsqueeze(-1))
+    got = kernels.l2_grad(lib, g, f, coef, scale)  # type: ignore[arg-type]
+    if torch.backends.cpu.get_cpu_capability() in ("AVX2", "AVX512"):  # torch's addcmul: one FMA
+        assert torch.equal(got, want)
+    else:
+        torch.testing.assert_close(got, want)
+    with pytest.raises(ValueError, match="scale"):
+        kernels.l2_grad(lib, g, f, coef, scale[:2])  # type: ignore[arg-type]
+
+
+def test_the_wrappers_refuse_what_the_c_loops_cannot_read(lib: object) -> None:
+    h = torch.randn(2, 4, 8)
+    gamma, beta = params(2, 8)
+    with pytest.raises(ValueError, match="contiguous float32"):
+        kernels.ln_relu_fwd(lib, h.transpose(1, 2).contiguous().transpose(1, 2), gamma, beta, LN_EPS)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="contiguous float32"):
+        kernels.ln_relu_fwd(lib, h.double(), gamma, beta, LN_EPS)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="shape"):
+        kernels.ln_relu_fwd(lib, h, gamma[:1], beta, LN_EPS)  # type: ignore[arg-type]

@@ -165,9 +165,15 @@ class ManualPath:
             g_rflat = self.g_repr
             flat_a = [g_rflat[:s], self.g_actor_head]
             flat_c = [g_rflat[s:], self.g_critic_head]
+            lib = kernels.library()
             for i, (f, coef) in enumerate(self.l2):
                 if coef is not None:
-                    flat_c[i] = torch.addcmul(flat_c[i], f.flat, coef * _times(d_c, 2.0, coef))
+                    scale = _times(d_c, 2.0, coef)
+                    if lib is None:
+                        flat_c[i] = torch.addcmul(flat_c[i], f.flat, coef * scale)
+                    else:  # the same bits in one pass, without the (S, P) coef * scale
+                        per = scale.expand(s).contiguous() if scale.dim() == 0 else scale.view(s)
+                        flat_c[i] = kernels.l2_grad(lib, flat_c[i], f.flat, coef, per)
             flat_a = self._normalised(self.optim.actor_sets, flat_a)
             flat_c = self._normalised(self.optim.critic_sets, flat_c)
             main_adam.step(flat_a + flat_c)
