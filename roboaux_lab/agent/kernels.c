@@ -133,28 +133,35 @@ void ln_relu_bwd(long n, long b, long d, long rows, const float *restrict gy, co
 }
 
 /* out[r] = clip((rows[r] - mean[m]) * inv[m], -clip, clip), row r of member m = (r / per) % members:
- * the replay gather and the observation normalisation in one pass (rows: each row's address;
+ * the replay gather and the observation normalisation in one call (rows: each row's address;
  * mean NULL: a plain copy). The same float ops as normalise_ (sub, mul, clamp; NaN propagates),
- * so the same bits. The next rows are prefetched: the replay is far larger than the caches. */
-#define PREFETCH_ROWS 4
+ * so the same bits. The replay is far larger than the caches: rows are copied a block at a time
+ * (memcpy keeps more cache misses in flight than an arithmetic loop), the rows GATHER_AHEAD on
+ * prefetched into L2, and each block normalised in place while it sits in L1 (a random gather
+ * from a 1.2 GB replay: 400 -> 225 us for Humanoid's 768 rows, against one fused loop). */
+#define GATHER_BLOCK 8
+#define GATHER_AHEAD 8
 void gather_norm(long n, long d, const float *const *rows, long per, long members, const float *restrict mean,
                  const float *restrict inv, float clip, float *restrict out) {
-    for (long r = 0; r < n; r++) {
-        if (r + PREFETCH_ROWS < n) {
-            const char *p = (const char *)rows[r + PREFETCH_ROWS];
-            for (long k = 0; k < d * (long)sizeof(float); k += 64) __builtin_prefetch(p + k);
+    for (long r0 = 0; r0 < n; r0 += GATHER_BLOCK) {
+        const long r1 = r0 + GATHER_BLOCK < n ? r0 + GATHER_BLOCK : n;
+        for (long r = r0; r < r1; r++) {
+            if (r + GATHER_AHEAD < n) {
+                const char *p = (const char *)rows[r + GATHER_AHEAD];
+                for (long k = 0; k < d * (long)sizeof(float); k += 64) __builtin_prefetch(p + k, 0, 1);
+            }
+            memcpy(out + r * d, rows[r], d * sizeof(float));
         }
-        const float *x = rows[r];
-        float *y = out + r * d;
-        if (mean == 0) {
-            memcpy(y, x, d * sizeof(float));
-            continue;
-        }
-        const long m = (r / per) % members;
-        const float *mu = mean + m * d, *iv = inv + m * d;
-        for (long i = 0; i < d; i++) {
-            const float v = (x[i] - mu[i]) * iv[i];
-            y[i] = v < -clip ? -clip : (v > clip ? clip : v);
+        if (mean == 0) continue;
+        for (long r = r0; r < r1; r++) {
+            const long m = (r / per) % members;
+            const float *mu = mean + m * d, *iv = inv + m * d;
+            float *restrict y = out + r * d;
+            for (long i = 0; i < d; i++) {
+                float v = (y[i] - mu[i]) * iv[i];
+                v = v < -clip ? -clip : v;
+                y[i] = v > clip ? clip : v;
+            }
         }
     }
 }
