@@ -12,6 +12,7 @@ import pytest
 from lab_fixtures import tiny
 
 from roboaux_lab.config import RunConfig, config_keys
+from roboaux_lab.config.checks import cpu_has_fast_bf16
 from roboaux_lab.train.loop import train_pack
 from roboaux_lab.train.sink import MemorySink
 
@@ -26,6 +27,7 @@ SWITCHES: dict[str, tuple[dict[str, Any], Any]] = {
     "net.layer_norm": ({}, False),
     "net.critic_action": ({"ddpg.backprop": "autograd"}, "input"),  # manual refuses it
     "net.init": ({}, "torch"),
+    "net.matmul": ({"net.width": 64, "ddpg.batch_size": 64}, "bf16"),  # tiny's products stay fp32
     "ddpg.actor_lr": ({}, 1e-3),
     "ddpg.critic_lr": ({}, 1e-2),
     "ddpg.critic_l2": ({}, 0.0),
@@ -115,6 +117,8 @@ def test_every_config_key_has_a_switch_test() -> None:
 @pytest.mark.parametrize("key", sorted(SWITCHES))
 def test_switch_changes_the_computation(key: str) -> None:
     setting, flipped = SWITCHES[key]
+    if key == "net.matmul" and not cpu_has_fast_bf16():
+        pytest.skip("net.matmul = bf16 needs a CPU with fast bfloat16")
     base = tiny(**{k.replace(".", "__"): v for k, v in {"loop.epochs": 1, **setting}.items()})
     other = tiny(**{k.replace(".", "__"): v for k, v in {"loop.epochs": 1, **setting, key: flipped}.items()})
     assert base.config_hash() != other.config_hash()
