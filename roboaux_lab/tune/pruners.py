@@ -4,7 +4,7 @@ Optuna's :class:`~optuna.pruners.MedianPruner` (a ``PercentilePruner``) compares
 intermediate value over every step so far with the percentile of the completed trials' values at
 the current step. An RL return curve is noisy and may start with a spike: in the quick HalfCheetah
 sweep every trial's first normalised value was +0.15..+0.49, above every completed trial's later
-values, so no trial could ever be pruned (18 trials, none pruned, two ending at -0.7 and -0.8).
+values, so no trial could ever be pruned (24 trials, none pruned, three ending below -0.6).
 :class:`CurrentPercentilePruner` compares the trial's value at the current step instead
 (``[pruner] compare = "current"``); everything else (startup trials, warm-up, interval, minimum
 trials at the step) is Optuna's rule, so ``compare = "best"`` and ``"current"`` differ only there.
