@@ -23,9 +23,11 @@ from roboaux_lab.config import RunConfig
 AHEAD_BYTES = 4 << 20
 """Batches drawn ahead at once fill at most this much observation tensor."""
 AHEAD_MAX = 16
-AHEAD_BATCH_MAX = 1 << 20
+AHEAD_BATCH_MAX = 2 << 20
 """A batch with this much observation tensor or more is drawn alone: its fixed overhead is small
-beside its copies (Humanoid-v5, a pack of 3 with pairs: 4 ahead were no faster)."""
+beside its copies. With the C gather (replay.gather_obs) a Humanoid-v5 pack of 3 with pairs
+(1.07 MB a batch) pays for drawing 3 ahead: 890 -> 630 us a batch between updates (before it,
+4 ahead were no faster)."""
 
 
 @dataclass
