@@ -112,16 +112,18 @@ def batch(case: Case, index: int, rows: int | None = None) -> TrainBatch:
     """The index-th update batch of a case (-1: the calibration batch of ``rows``), laid out as
     train/batch.py does: normalised, clipped observations (obs0, obs1[, obsk, obsk1] as views
     of obs_all), actions in [-1, 1], O(1) rewards, a few terminal flags and masked-out pairs.
-    The same on every path."""
+    The same on every path, float32 whatever the default dtype (randn draws other numbers in
+    float64)."""
+    f32 = torch.float32
     g = torch.Generator().manual_seed(10_007 * (index + 1) + case.obs)
     s, n = case.members, rows or case.cfg.ddpg.batch_size
     pairs = bool(case.cfg.aux.losses)
     parts = 4 if pairs else 2
-    x = torch.randn(s, parts * n, case.obs, generator=g).clamp_(-5.0, 5.0)
+    x = torch.randn(s, parts * n, case.obs, generator=g, dtype=f32).clamp_(-5.0, 5.0)
     xs = x.split(n, 1)
 
     def act() -> Tensor:
-        return torch.rand(s, n, case.act, generator=g) * 2 - 1
+        return torch.rand(s, n, case.act, generator=g, dtype=f32) * 2 - 1
 
     return TrainBatch(
         obs0=xs[0],
@@ -130,10 +132,10 @@ def batch(case: Case, index: int, rows: int | None = None) -> TrainBatch:
         obsk1=xs[3] if pairs else None,
         act=act(),
         actk=act(),
-        rew=torch.randn(s, n, generator=g),
-        rewk=torch.randn(s, n, generator=g),
-        done=(torch.rand(s, n, generator=g) > 0.95).float(),
-        mask=(torch.rand(s, n, generator=g) > 0.2) if pairs else None,
+        rew=torch.randn(s, n, generator=g, dtype=f32),
+        rewk=torch.randn(s, n, generator=g, dtype=f32),
+        done=(torch.rand(s, n, generator=g, dtype=f32) > 0.95).float(),
+        mask=(torch.rand(s, n, generator=g, dtype=f32) > 0.2) if pairs else None,
         obs_all=x,
     )
 
@@ -172,8 +174,43 @@ def agent(case: Case, backprop: str | None = None) -> PackAgent:
     gens = [torch.Generator().manual_seed(case.cfg.seed + i) for i in range(case.members)]
     ag = PackAgent(cfg, case.obs, case.act, gens)
     if ag.norm.needs_calibration:
-        ag.calibrate(batch(case, -1, rows=case.cfg.norm.init_samples))
+        ag.calibrate(_cast(batch(case, -1, rows=case.cfg.norm.init_samples), torch.get_default_dtype()))
     return ag
+
+
+def _cast(b: TrainBatch, dtype: torch.dtype) -> TrainBatch:
+    """``b`` in ``dtype``, obs0..obsk1 still views of obs_all."""
+    assert b.obs_all is not None
+    if b.obs_all.dtype == dtype:
+        return b
+    x, n = b.obs_all.to(dtype), b.obs0.shape[1]
+    xs = x.split(n, 1)
+    return TrainBatch(
+        obs0=xs[0],
+        obs1=xs[1],
+        obsk=xs[2] if b.obsk is not None else None,
+        obsk1=xs[3] if b.obsk1 is not None else None,
+        **{k: getattr(b, k).to(dtype) for k in ("act", "actk", "rew", "rewk", "done")},
+        mask=b.mask,
+        obs_all=x,
+    )
+
+
+def update64(case: Case, state: list[dict[str, Any]], index: int) -> Step:
+    """The reference path's update in float64 from ``state`` (a float32 agent's member states,
+    as a checkpoint holds them) on batch ``index`` cast to float64. Its unit roundoff is 2e-9
+    of float32's, so it measures how far float32 rounding itself goes on the case."""
+    b = _cast(batch(case, index), torch.float64)
+    old = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)  # every tensor the agent makes: parameters, moments, buffers
+    try:
+        with on_path(REFERENCE[1]):
+            ag = agent(case, REFERENCE[0])
+            assert ag.nets.critic_bank.dtype == torch.float64
+            ag.load_member_states(state)
+            return update(ag, b)
+    finally:
+        torch.set_default_dtype(old)
 
 
 @dataclass

@@ -63,6 +63,7 @@ from roboaux_lab.config import PROFILES
 from roboaux_lab.studies import load_study, study_files
 
 GRAD_TOL, FLOOR, STEP_TOL = 5e-5, 1e-3, 3e-4
+ROUND_K = 4.0  # a path over the tolerance may be this many times float32's own error (docstring)
 UPDATES = 300
 RETRIES = 2
 ENVS = list(pc.ENV_DIMS)
@@ -107,8 +108,10 @@ class Runs:
         self.first: dict[tuple[Any, GradPath, int], pc.Step] = {}
         self.states: dict[tuple[Any, str], tuple[list[Any], dict[str, Tensor], pc.Step]] = {}
         self.later: dict[tuple[Any, str, GradPath, int], pc.Step] = {}
+        self.exact: dict[tuple[Any, str | None, int], pc.Step] = {}
         self.worst: dict[str, dict[str, tuple[float, str]]] = {}  # what the summary prints
         self.kinks: list[str] = []
+        self.rounded: list[str] = []  # within the tolerance only against float64
 
     def first_update(self, case: Case, path: GradPath, index: int = 0) -> pc.Step:
         """The first update on ``path`` of a fresh agent, on batch ``index``."""
@@ -144,6 +147,20 @@ class Runs:
                 self.later[key] = pc.update(ag, pc.batch(case, index))
         return self.later[key]
 
+    def exact_update(self, case: Case, driver: str | None, index: int) -> pc.Step:
+        """The float64 reference of the update on batch ``index``: from initialisation (driver
+        None), or from the driver's state of UPDATES."""
+        key = (case.key, driver, index)
+        if key not in self.exact:
+            if driver is None:
+                with pc.on_path(pc.REFERENCE[1]):
+                    ag = pc.agent(case, pc.REFERENCE[0])
+                state = [ag.member_state(s) for s in range(case.members)]
+            else:
+                state = self.state(case, driver)[0]
+            self.exact[key] = pc.update64(case, state, index)
+        return self.exact[key]
+
     def note(self, what: str, path: str, errors: dict[str, float], case: Case) -> float:
         where = max(errors, key=errors.__getitem__)
         best = self.worst.setdefault(what, {}).get(path, (0.0, ""))
@@ -161,6 +178,8 @@ def runs() -> Iterator[Runs]:
             print(f"\nworst {what} {path}: {err:.2e} at {where}")
     for kink in r.kinks:
         print(f"\nover the tolerance on one batch only (a ReLU kink): {kink}")
+    for case in r.rounded:
+        print(f"\nwithin ROUND_K x float32's own error against float64: {case}")
 
 
 @pytest.fixture(scope="module")
@@ -202,13 +221,41 @@ Errors = dict[str, tuple[float, float]]
 """{what: (error, its tolerance)}."""
 
 
-def _errors(mine: pc.Step, ref: pc.Step, before: dict[str, Tensor] | None = None) -> Errors:
-    """Every gradient's error against GRAD_TOL; with ``before``, every parameter step's against
-    STEP_TOL."""
-    assert mine.stats == ref.stats  # the same statistics reported
-    out = {k: (v, GRAD_TOL) for k, v in pc.grad_errors(mine, ref, FLOOR).items()}
+def _plain(mine: pc.Step, ref: pc.Step, before: dict[str, Tensor] | None) -> dict[str, float]:
+    out = pc.grad_errors(mine, ref, FLOOR)
     if before is not None:
-        out |= {f"step:{k}": (v, STEP_TOL) for k, v in pc.step_errors(mine, ref, before).items()}
+        out |= {f"step:{k}": v for k, v in pc.step_errors(mine, ref, before).items()}
+    return out
+
+
+def _group(key: str) -> str:
+    """A tensor's set ("aux:critic.repr:repr.0.w" -> "aux:critic.repr"); a step's buffer."""
+    return ":".join(key.split(":")[:2])
+
+
+def _errors(
+    mine: pc.Step,
+    ref: pc.Step,
+    before: dict[str, Tensor] | None = None,
+    exact: Callable[[], pc.Step] | None = None,
+) -> Errors:
+    """Every gradient's error against GRAD_TOL; with ``before``, every parameter step's against
+    STEP_TOL. An error over its tolerance is measured again against ``exact`` (the float64
+    reference), within the larger of the tolerance and ROUND_K x the float32 reference's own
+    error there (the worst of its set: what float32 rounding reaches on this case)."""
+    assert mine.stats == ref.stats  # the same statistics reported
+    out = {
+        k: (v, STEP_TOL if k.startswith("step:") else GRAD_TOL) for k, v in _plain(mine, ref, before).items()
+    }
+    over = [k for k, (e, t) in out.items() if e > t]
+    if over and exact is not None:
+        f64 = exact()
+        assert f64.stats == ref.stats
+        mine64, own = _plain(mine, f64, before), _plain(ref, f64, before)
+        rounding: dict[str, float] = {}
+        for k, e in own.items():
+            rounding[_group(k)] = max(rounding.get(_group(k), 0.0), e)
+        out |= {k: (mine64[k], max(out[k][1], ROUND_K * rounding[_group(k)])) for k in over}
     return out
 
 
@@ -231,6 +278,12 @@ def _check(
                 f"{case.id} on {name}: over the tolerance on batch {index} ({first}) and {i} ({again})"
             )
         runs.kinks.append(f"{case.id} on {name}, batch {index}: {first}")
+    base = {k: e for k, (e, t) in errors.items() if e > (STEP_TOL if k.startswith("step:") else GRAD_TOL)}
+    if base:
+        tols = {k: errors[k][1] for k in base}
+        runs.rounded.append(
+            f"{case.id} on {name}: " + ", ".join(f"{k} {e:.2e} <= {tols[k]:.2e}" for k, e in base.items())
+        )
     for kind in ("gradient", "step"):
         part = {k: e for k, (e, _) in errors.items() if k.startswith("step:") == (kind == "step")}
         if part:
@@ -278,7 +331,8 @@ def test_one_update_from_initialisation(case: Case, name: str, runs: Runs, no_c_
         return
 
     def measure(i: int) -> Errors:
-        return _errors(runs.first_update(case, path, i), runs.first_update(case, pc.REFERENCE, i))
+        ref = runs.first_update(case, pc.REFERENCE, i)
+        return _errors(runs.first_update(case, path, i), ref, exact=lambda: runs.exact_update(case, None, i))
 
     _check(runs, "at initialisation", name, case, measure, 0)
 
@@ -300,7 +354,8 @@ def test_one_update_after_300(case: Case, name: str, driver: str, runs: Runs, no
 
     def measure(i: int) -> Errors:
         ref = runs.next_update(case, driver, pc.REFERENCE, i)
-        return _errors(runs.next_update(case, driver, path, i), ref, before)
+        mine, exact = runs.next_update(case, driver, path, i), lambda: runs.exact_update(case, driver, i)
+        return _errors(mine, ref, before, exact)
 
     _check(runs, "after 300", name, case, measure, UPDATES)
 
