@@ -38,6 +38,25 @@ which enlarges the gradient's rounding where v is small: measured up to 2.7e-5, 
 3e-4. From initialisation the parameters are not compared: Adam's first step is lr x sign(g)
 per entry, so an entry whose sign is rounding moves by 2 lr on one path.
 
+Ill-conditioned states. Those figures are float32's rounding on well-conditioned updates; a
+state can amplify it past GRAD_TOL on every float32 path alike. Measured:
+tune-aux-weights-halfcheetah-best's best arm (thesis, HalfCheetah; tc weight 5.9, repeat 1.8)
+after 300 updates has a temporally collapsed critic representation, |z1 - z0| = 4e-3 against
+|z| = 4.9 (1.1 x |z| in its defaults arm and in joint-losses/all), and the repeat term's gradient is
+c (dz_k - dz_j): a difference of differences of z, whose float32 relative error is 1.3e-4 (2e-7
+in those arms). It dominates the critic's aux gradient (no cancellation between terms: ||sum|| /
+sum ||term|| = 1.000), so the aux critic.repr tensors are 8e-5 to 2.1e-4 from a float64
+reference of the same update on every float32 path, the torch-ops reference included (reference
+8.4e-5, 1.1e-4, 1.4e-4 on batches 300-302; manual-c 9.0e-5, 1.1e-4, 2.1e-4; every other set
+within 4e-6). So an error over its tolerance is measured again against that float64 reference
+(:func:`path_equivalence_cases.update64`: the reference path in float64 from the same state, on
+the same batch cast), within the larger of the tolerance and ROUND_K = 4 x the float32
+reference's own error against it (the worst tensor of the set: measured, the paths reach at most
+1.5 x it). A 1e-4 scaling of the C kernels' LN gain gradients still fails every case with
+LayerNorm (all but the sb3 profile's); confined to the critic's aux step it fails the
+halfcheetah-best arm from initialisation but not after 300 (within float32's own error there;
+1e-3 fails).
+
 ReLU kinks. The gradient is discontinuous where a ReLU's input is 0, and an input within
 rounding of 0 can fall on the other side on one path. Seen once in the ~1,500 cases of the full
 run: individual-losses/predict/thesis/Ant, from manual-c's state, batch 300 (the critic head's
@@ -260,7 +279,7 @@ def _errors(
 
 
 def _over(errors: Errors) -> dict[str, str]:
-    return {k: f"{e:.2e} > {t}" for k, (e, t) in errors.items() if e > t}
+    return {k: f"{e:.2e} > {t:.2g}" for k, (e, t) in errors.items() if e > t}
 
 
 def _check(
