@@ -227,7 +227,17 @@ def best(
     spec, url = load(name, budget, studies_dir), _url(db)
     chosen = parse_seeds(parse_seed_text(seeds), "--seeds") if seeds else None
     path = write_best(spec, load_results(spec, url), write, chosen)
-    Console(highlight=False).print(f"wrote {path}: run it with `roboaux study run {path}`")
+    console = Console(highlight=False)
+    console.print(f"wrote {path}: run it with `roboaux study run {path}`")
+    reused = sorted(set(chosen or spec.seeds) & set(spec.seeds))
+    if reused:  # the best trial was picked on these seeds: its score there is biased upward
+        fresh = max(spec.seeds) + 1
+        console.print(
+            f"note: seeds {', '.join(map(str, reused))} are the sweep's own: the best trial won on them, "
+            f"so its score there is optimistic (winner's curse); seeds the sweep never saw, e.g. "
+            f"--seeds {fresh}-{fresh + 4}, check it honestly",
+            style="dim",
+        )
 
 
 @report_app.command("tune")

@@ -62,6 +62,8 @@ def test_run_status_best_and_report(folder: Path) -> None:
     target = folder / "sw-best.toml"
     code, out = _run("tune", "best", *_args(folder, "--write", str(target), "--seeds", "0-3"))
     assert code == 0 and f"wrote {target}" in out, out
+    # 0, 1 are the sweep's seeds (its best won there): the hint names them and fresh ones
+    assert "note: seeds 0, 1 are the sweep's own" in out and "--seeds 2-6" in out, out
     spec = load_study(target)
     if best.label == "defaults":  # the untuned values won: one arm for both
         assert [a.label for a in spec.arms] == [f"best = defaults (trial {best.number})", "no aux"]
@@ -73,6 +75,8 @@ def test_run_status_best_and_report(folder: Path) -> None:
     assert jobs == set(best.jobs)
     code, out = _run("study", "show", str(target))
     assert code == 0 and "x 1 env x 4 seeds" in out, out
+    code, out = _run("tune", "best", *_args(folder, "--write", str(folder / "fresh.toml"), "--seeds", "5-6"))
+    assert code == 0 and "note:" not in out, out  # seeds the sweep never saw: nothing to warn of
 
     code, out = _run("report", "tune", *_args(folder, "--out", str(folder / "reports")))
     assert code == 0 and (folder / "reports" / "tune-sw.png").is_file(), out
