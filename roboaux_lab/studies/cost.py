@@ -18,11 +18,11 @@ from dataclasses import dataclass
 
 from roboaux_lab.studies.expand import JobSpec
 
-MEMBER_EPOCH_S = {"Ant-v5": 1.8, "HalfCheetah-v5": 1.2, "Humanoid-v5": 3.3, "HumanoidStandup-v5": 4.2}
+MEMBER_EPOCH_S = {"Ant-v5": 1.64, "HalfCheetah-v5": 0.92, "Humanoid-v5": 2.55, "HumanoidStandup-v5": 3.17}
 """Seconds per member-epoch at the full config, by env: bench/study.py individual-losses, the
 runner's packs (HalfCheetah 18, Ant 9, Humanoid and HumanoidStandup 5 and 3 members), evaluation
-at full-length episodes and checkpoints included, start-up left out; the probes' CPU clock, as
-the machine was loaded (2026-12-15, 2 probes at once, load 5-7 on 2 cores)."""
+at full-length episodes and checkpoints included, start-up left out; wall clock with 2 probes at
+once on an otherwise idle 2-core machine (2026-12-15, load 0.0 at the start, 1.6 at the end)."""
 DEFAULT_MEMBER_EPOCH_S = 2.5
 """For envs the table lacks."""
 PACK_START_S = 5.0

@@ -22,10 +22,12 @@ def _run(*args: str) -> tuple[int, str]:
 def test_list_shows_every_study_with_its_figure_and_size() -> None:
     code, out = _run("list", "--studies-dir", str(REPO_STUDIES))
     assert code == 0
-    assert "individual-losses  figure5: 72 jobs (4 envs x 6 arms x 3 seeds), budget full" in out
-    assert "joint-losses       figure6, figure7: 24 jobs" in out
-    assert "actor-critic       figure4: 4 jobs (1 env x 4 arms x 1 seed)" in out
-    assert "normalisers        figure8: 7 jobs" in out  # "initial, no aux" runs "none, no aux"
+    # names are padded to the longest study's name (a written best-of-sweep study is long)
+    line = {ln.split()[0]: " ".join(ln.split()[1:]) for ln in out.splitlines() if ln and not ln[0].isspace()}
+    assert line["individual-losses"].startswith("figure5: 72 jobs (4 envs x 6 arms x 3 seeds), budget full")
+    assert line["joint-losses"].startswith("figure6, figure7: 24 jobs")
+    assert line["actor-critic"].startswith("figure4: 4 jobs (1 env x 4 arms x 1 seed)")
+    assert line["normalisers"].startswith("figure8: 7 jobs")  # "initial, no aux" runs "none, no aux"
 
 
 def test_list_marks_a_broken_file_instead_of_failing(tmp_path: Path) -> None:
