@@ -12,6 +12,7 @@ from rich.table import Table
 from rich.text import Text
 
 from roboaux_lab.tune.results import SweepResults, TrialRow, sweep_epochs
+from roboaux_lab.tune.tuner import NOT_RECORDED
 
 STYLES = {"COMPLETE": "green", "PRUNED": "yellow", "FAIL": "red", "RUNNING": "cyan", "WAITING": "dim"}
 
@@ -63,6 +64,36 @@ def _param(v: Any) -> str:
     return f"{v:.3g}" if isinstance(v, float) else str(v)
 
 
+def spans(numbers: list[int]) -> str:
+    """``trials 0-23, 30`` (``trial 4`` for one): sorted numbers as runs."""
+    runs: list[list[int]] = []
+    for n in sorted(numbers):
+        if runs and n == runs[-1][1] + 1:
+            runs[-1][1] = n
+        else:
+            runs.append([n, n])
+    text = ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs)
+    return f"trial{'s' if len(numbers) > 1 else ''} {text}"
+
+
+def rules_line(results: SweepResults, kind: str) -> Text | None:
+    """``pruner: RULE (trials 24-29); not recorded (trials 0-23)``: each rule the asked trials ran
+    under (``kind`` "pruner" or "sampler"), first trial first, unrecorded ones last; None before any."""
+    groups: dict[str, list[int]] = {}
+    for t in results.trials:
+        if t.state != "WAITING":  # not asked yet: it ran under nothing
+            groups.setdefault(getattr(t, kind) or NOT_RECORDED, []).append(t.number)
+    if not groups:
+        return None
+    order = sorted(groups, key=lambda r: (r == NOT_RECORDED, min(groups[r])))
+    return Text(f"{kind}: " + "; ".join(f"{r} ({spans(groups[r])})" for r in order))
+
+
+def _reason(t: TrialRow) -> str:
+    """Why it ended so, with the rule that pruned it where the pruner did (and recorded it)."""
+    return f"{t.reason} by {t.pruned_by}" if t.pruned_by else str(t.reason)
+
+
 def status(results: SweepResults, where: str, dashboard: str, *, jobs: bool = False) -> RenderableType:
     """The sweep's head line, a table of its trials (a column per searched key, 3 significant
     digits, so that it fits 80 columns), why trials failed or were pruned, the no-aux reference and
@@ -100,8 +131,10 @@ def status(results: SweepResults, where: str, dashboard: str, *, jobs: bool = Fa
         ]
         table.add_row(*row, *([" ".join(j[:8] for j in t.jobs)] if jobs else []))
     lines: list[RenderableType] = [head, table]
+    # the rules: a resumed sweep may have changed them, and its trials would then not compare
+    lines += [r for r in (rules_line(results, k) for k in ("pruner", "sampler")) if r is not None]
     why = [t for t in results.trials if t.reason]  # below the table: a reason is a sentence, too wide
-    lines += [Text(f"trial {t.number}: {t.reason}", style=STYLES.get(t.state, "")) for t in why]
+    lines += [Text(f"trial {t.number}: {_reason(t)}", style=STYLES.get(t.state, "")) for t in why]
     scores = ", ".join(f"{e} {v:.4g}" for e, v in results.baseline_scores.items() if not math.isnan(v))
     base = (
         "jobs " + " ".join(c.job[:8] for c in results.baseline) if jobs else f"{len(results.baseline)} jobs"

@@ -32,6 +32,13 @@ class TrialRow:
     intermediate: Mapping[int, float]
     reason: str | None
     """Why it failed or was pruned."""
+    pruner: str | None = None
+    """The pruner it ran under (``space.describe``; ``A then B`` when resumed under another); None
+    for a trial asked before trials recorded it."""
+    sampler: str | None = None
+    """The sampler that asked it (None as for ``pruner``)."""
+    pruned_by: str | None = None
+    """The pruner that pruned it (None unless the pruner did)."""
 
     @property
     def jobs(self) -> tuple[str, ...]:
@@ -136,6 +143,9 @@ def _row(t: Any) -> TrialRow:
         cells=tuple(trial_cells(attrs)),
         intermediate=dict(t.intermediate_values),
         reason=attrs.get("fail_reason") or attrs.get("pruned_reason"),
+        pruner=attrs.get("pruner"),
+        sampler=attrs.get("sampler"),
+        pruned_by=attrs.get("pruned_by"),
     )
 
 

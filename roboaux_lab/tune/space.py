@@ -92,3 +92,11 @@ def make_pruner(settings: Settings) -> optuna.pruners.BasePruner:
             reduction_factor=s["reduction_factor"],
         )
     return optuna.pruners.NopPruner()
+
+
+def describe(settings: Settings) -> str:
+    """A sampler's or pruner's one canonical line, as trials record it: its name, then every
+    setting (``compare`` first, as it names median's rule; the rest in the file's default order)."""
+    items = sorted(settings.settings.items(), key=lambda kv: kv[0] != "compare")  # stable
+    text = (f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in items)
+    return " ".join([settings.name, *text])

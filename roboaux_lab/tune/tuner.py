@@ -15,6 +15,11 @@ again on the same storage re-attaches to every RUNNING trial (one asked but not 
 its values from the storage and is submitted now), so the sweep ends with exactly N trials and
 none orphaned. The sweep's identity (envs, seeds, budget, profile, base, search, objective,
 direction) is the study's user attr ``sweep``: a changed file is refused, not mixed in.
+
+The sampler and pruner are not in that identity (a resumed sweep may change them), so each trial
+records the rules it ran under (user attrs ``sampler`` and ``pruner``, :func:`describe`'s line; a
+trial resumed under another pruner gets ``OLD then NEW``), and a trial the pruner prunes names the
+rule in ``pruned_by``.
 """
 
 from __future__ import annotations
@@ -33,11 +38,15 @@ from roboaux_lab.studies.sweep import SweepSpec
 from roboaux_lab.tune.errors import TuneError
 from roboaux_lab.tune.executor import Executor, JobProgress, read_curves
 from roboaux_lab.tune.objective import Cell, baseline_scores, common_epochs, intermediate, trial_value
-from roboaux_lab.tune.space import make_pruner, make_sampler, suggest
+from roboaux_lab.tune.space import describe, make_pruner, make_sampler, suggest
 from roboaux_lab.tune.storage import optuna_storage
 
 if TYPE_CHECKING:
     import optuna
+
+NOT_RECORDED = "not recorded"
+"""What a trial asked before trials recorded their rules ran under."""
+THEN = " then "
 
 
 class TuneEvents(Protocol):
@@ -174,6 +183,7 @@ class Tuner:
     def _start(self, trial: optuna.Trial, *, resumed: bool, reported: int = -1) -> None:
         import optuna
 
+        self._record_rules(trial)
         params = suggest(trial, self.sweep)
         label = str(trial.user_attrs.get("label", ""))
         spec = self.sweep.study([self.sweep.arm(f"trial {trial.number}", params)])
@@ -186,6 +196,19 @@ class Tuner:
         self._submit(spec)
         self.flights[trial.number] = _Flight(trial, cells, reported)
         self.events.trial_started(trial.number, label, params, resumed)
+
+    def _record_rules(self, trial: optuna.Trial) -> None:
+        """The sampler and pruner this trial runs under, before its jobs are submitted. One asked
+        before (it has jobs) keeps its sampler (its values are drawn) and appends a changed pruner."""
+        attrs = trial.user_attrs
+        asked = "jobs" in attrs
+        if "sampler" not in attrs and not asked:
+            trial.set_user_attr("sampler", describe(self.sweep.sampler))
+        rule, had = describe(self.sweep.pruner), attrs.get("pruner")
+        if had is None:
+            trial.set_user_attr("pruner", f"{NOT_RECORDED}{THEN}{rule}" if asked else rule)
+        elif had.rsplit(THEN, 1)[-1] != rule:
+            trial.set_user_attr("pruner", f"{had}{THEN}{rule}")
 
     # --- watching the trials in flight ----------------------------------------------------------
 
@@ -249,6 +272,7 @@ class Tuner:
             flight.reported = epoch
             if flight.trial.should_prune():
                 self._stop(number, flight, progress)
+                flight.trial.set_user_attr("pruned_by", describe(self.sweep.pruner))
                 self._tell(flight.trial, state.PRUNED, reason=f"pruned at epoch {epoch}")
                 return
         stopped = [c for c, p in zip(flight.cells, ps, strict=True) if p.stopped]
