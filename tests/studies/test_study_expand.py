@@ -24,9 +24,17 @@ def _jobs(name: str) -> list[JobSpec]:
     return expand(load_study(name, REPO_STUDIES))
 
 
-def test_the_studies_folder_holds_exactly_the_thesis_studies() -> None:
+SWEEP_RESULTS = ("tune-aux-weights-halfcheetah-best",)
+"""Studies written by `roboaux tune best` from a committed sweep (the checked best configuration)."""
+
+
+def test_the_studies_folder_holds_the_thesis_studies_and_the_sweeps_results() -> None:
     # sweeps (files with [search]) live beside them; study_files leaves them out
-    assert sorted(p.stem for p in study_files(REPO_STUDIES)) == sorted(THESIS_STUDIES)
+    assert sorted(p.stem for p in study_files(REPO_STUDIES)) == sorted(THESIS_STUDIES + SWEEP_RESULTS)
+    for name in SWEEP_RESULTS:  # each says where it came from, and is no thesis figure
+        text = (REPO_STUDIES / f"{name}.toml").read_text()
+        assert text.startswith("# Written by `roboaux tune best ")
+        assert not load_study(name, REPO_STUDIES).figures
 
 
 @pytest.mark.parametrize("name", THESIS_STUDIES)
