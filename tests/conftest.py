@@ -47,3 +47,14 @@ def gradient_path(request: pytest.FixtureRequest) -> Iterator[str]:
             pytest.skip("no C compiler: the kernels cannot be built here")
         yield backprop
     kernels.reset()
+
+
+@pytest.fixture
+def cluster() -> Iterator[object]:
+    """A Dask LocalCluster of 2 single-threaded worker processes on 127.0.0.1 (its dashboard on a
+    free port), closed after the test."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0"
+    ) as c:
+        yield c

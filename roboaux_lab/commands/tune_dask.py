@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from roboaux_lab.commands.tune_workers import StoreExecutor
 from roboaux_lab.db import RunStore
 from roboaux_lab.runner.executors.dask_run import STOP_GRACE_S, connect, worker_args
 from roboaux_lab.runner.executors.options import (
@@ -29,10 +30,10 @@ from roboaux_lab.runner.executors.options import (
 )
 from roboaux_lab.runner.executors.task import SlotExit, WorkerSlot, run_slot
 from roboaux_lab.runner.options import RunOptions
-from roboaux_lab.runner.run import check_run, prepare_study
+from roboaux_lab.runner.run import check_run
 from roboaux_lab.studies.spec import StudySpec
 from roboaux_lab.tune.errors import TuneError
-from roboaux_lab.tune.executor import JobProgress, store_progress
+from roboaux_lab.tune.executor import JobProgress
 
 FAILURES = 3
 """Slots in a row that exit non-zero before the tuner gives up, with the last one's output."""
@@ -40,7 +41,7 @@ IDLE_EXIT_S = 600.0
 """A slot's worker waits this long for a trial's jobs before it exits (the slot is then resubmitted)."""
 
 
-class DaskExecutor:
+class DaskExecutor(StoreExecutor):
     def __init__(self, spec: StudySpec, url: str, options: RunOptions, scheduler: str | None) -> None:
         self.address = check_scheduler(scheduler)
         sqlite = check_store_url(url, "dask")
@@ -62,14 +63,10 @@ class DaskExecutor:
             log_dir=str(Path(options.runs_dir).absolute() / "workers"),
         )
         self.store = RunStore(url)
+        self.max_retries = options.max_retries
         self.futures: list[Any] = []
         self.failures = 0
         self.next_reap = 0.0
-
-    def submit(self, study: StudySpec) -> list[str]:
-        jobs = [j.hash for j in prepare_study(self.store, study)]
-        self._top_up()
-        return jobs
 
     def _top_up(self) -> None:
         for future in [f for f in self.futures if f.done()]:
@@ -90,17 +87,10 @@ class DaskExecutor:
             self.futures.append(self.client.submit(run_slot, self.slot, key=key, pure=False, retries=0))
 
     def progress(self, jobs: Sequence[str]) -> dict[str, JobProgress]:
-        self._top_up()
         if time.monotonic() >= self.next_reap:  # a dead host's attempts: their lease expired
             self.store.reap_lost(self.options.stale_s)
             self.next_reap = time.monotonic() + self.options.reap_every_s
-        return store_progress(self.store, jobs, self.options.max_retries)
-
-    def request_stop(self, jobs: Sequence[str]) -> None:
-        self.store.request_stop(jobs)
-
-    def wait(self, seconds: float) -> None:
-        time.sleep(seconds)
+        return super().progress(jobs)
 
     def close(self) -> None:
         """Tell every slot to stop (idle workers exit at once, busy ones at an epoch boundary)."""

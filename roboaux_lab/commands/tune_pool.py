@@ -23,17 +23,14 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Sequence
 from dataclasses import replace
 from multiprocessing.process import BaseProcess
 from pathlib import Path
 
+from roboaux_lab.commands.tune_workers import StoreExecutor
 from roboaux_lab.db import RunStore
 from roboaux_lab.runner.options import WorkerOptions
-from roboaux_lab.runner.run import prepare_study
-from roboaux_lab.studies.spec import StudySpec
 from roboaux_lab.tune.errors import TuneError
-from roboaux_lab.tune.executor import JobProgress, store_progress
 
 RESTARTS = 3
 """Times the workers may exit, all together, before the tuner gives up (a broken install)."""
@@ -60,7 +57,7 @@ def _worker(options: WorkerOptions, log: str, parent: int) -> None:  # pragma: n
         run_worker(options, _say)
 
 
-class WorkersExecutor:
+class WorkersExecutor(StoreExecutor):
     """Keeps ``workers`` local worker processes on the sweep's store study (see the module docstring)."""
 
     def __init__(self, options: WorkerOptions, workers: int) -> None:
@@ -71,6 +68,7 @@ class WorkersExecutor:
         self.options = replace(options, workers=workers, idle_exit_s=None)
         self.n = workers
         self.store = RunStore(options.url)
+        self.max_retries = options.max_retries
         self.ctx = mp.get_context("spawn")
         self.procs: list[BaseProcess | None] = [None] * workers
         self.exits = 0
@@ -79,13 +77,7 @@ class WorkersExecutor:
     def log(self, i: int) -> Path:
         return self.logs / f"tune-{self.options.study}-{os.getpid()}-{i}.log".replace(" ", "_")
 
-    def submit(self, study: StudySpec) -> list[str]:
-        jobs = [j.hash for j in prepare_study(self.store, study)]
-        self._top_up()
-        return jobs
-
     def _top_up(self) -> None:
-        """Start the workers that are not running (the first time, or after one exited)."""
         for i, p in enumerate(self.procs):
             if p is not None and p.is_alive():
                 continue
@@ -103,16 +95,6 @@ class WorkersExecutor:
             )
             proc.start()
             self.procs[i] = proc
-
-    def progress(self, jobs: Sequence[str]) -> dict[str, JobProgress]:
-        self._top_up()
-        return store_progress(self.store, jobs, self.options.max_retries)
-
-    def request_stop(self, jobs: Sequence[str]) -> None:
-        self.store.request_stop(jobs)
-
-    def wait(self, seconds: float) -> None:
-        time.sleep(seconds)
 
     def close(self) -> None:
         """Stop every worker (Ctrl-C as the terminal sends it: they record their attempts

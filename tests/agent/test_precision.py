@@ -3,12 +3,12 @@ the process's setting comes back, and a CPU without fast bf16 is refused in one 
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 import torch
+from curve_helpers import assert_pack_equals_solo
 from lab_fixtures import tiny
 from torch import Tensor
 from typer.testing import CliRunner
@@ -71,23 +71,6 @@ def _humanoid(matmul: str, seed: int = 0, backprop: str = "manual") -> RunConfig
             "aux.losses": ["caus", "tc"],
         }
     )
-
-
-def curves(sink: MemorySink, member: int) -> list[tuple[int, dict[str, float]]]:
-    """A member's epoch metrics, less the timings (as tests/train/test_loop.py)."""
-    return [
-        (ep, {k: v for k, v in m.items() if not k.startswith(("perf/", "total/duration"))})
-        for mem, ep, m in sink.epochs
-        if mem == member
-    ]
-
-
-def assert_same(a: list[tuple[int, dict[str, float]]], b: list[tuple[int, dict[str, float]]]) -> None:
-    assert [ep for ep, _ in a] == [ep for ep, _ in b]
-    for (ep, ma), (_, mb) in zip(a, b, strict=True):
-        assert ma.keys() == mb.keys(), ep
-        for k in ma:
-            assert ma[k] == mb[k] or (math.isnan(ma[k]) and math.isnan(mb[k])), f"epoch {ep} {k}"
 
 
 # --- the config key ---------------------------------------------------------------------------
@@ -189,28 +172,17 @@ def _wide(**overrides: object) -> RunConfig:
 @needs_bf16
 def test_a_bf16_pack_trains_each_member_its_solo_curve(gradient_path: str) -> None:
     cfgs = [_wide(seed=s, ddpg__backprop=gradient_path, net__matmul="bf16") for s in (3, 1, 2)]
-    pack = MemorySink()
-    train_pack(cfgs, pack)
+    pack = assert_pack_equals_solo(cfgs)
     fp32 = MemorySink()
     train_pack([_wide(seed=3, ddpg__backprop=gradient_path)], fp32)
     assert fp32.curve(0, "train/loss_critic") != pack.curve(0, "train/loss_critic")  # bf16 did act
-    for member, cfg in enumerate(cfgs):
-        solo = MemorySink()
-        train_pack([cfg], solo)
-        assert_same(curves(pack, member), curves(solo, 0))
 
 
 @needs_bf16
 def test_a_mixed_bf16_pack_trains_each_member_its_solo_curve() -> None:
     arms = [["caus"], [], ["prop", "tc"], ["caus"]]  # one main step, an aux step per arm
     wide = {"net__width": 64, "ddpg__batch_size": 64, "net__matmul": "bf16"}
-    cfgs = [tiny(seed=s, aux__losses=a, **wide) for s, a in enumerate(arms)]
-    pack = MemorySink()
-    train_pack(cfgs, pack)
-    for member, cfg in enumerate(cfgs):
-        solo = MemorySink()
-        train_pack([cfg], solo)
-        assert_same(curves(pack, member), curves(solo, 0))
+    assert_pack_equals_solo([tiny(seed=s, aux__losses=a, **wide) for s, a in enumerate(arms)])
 
 
 @needs_bf16

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -28,14 +27,6 @@ EPOCHS = 8
 # two pack keys (the width is a main-step field), so each slot trains one job
 ARMS = {"w16": {}, "w12": {"net.width": 12}}
 LEASE = RunOptions(workers=2, heartbeat_s=0.5, stale_s=4.0, reap_every_s=1.0)
-
-
-@pytest.fixture
-def cluster() -> Iterator[object]:
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0"
-    ) as c:
-        yield c
 
 
 def _remote(address: str) -> RemoteOptions:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from curve_helpers import assert_pack_equals_solo, assert_same, curves
 from lab_fixtures import tiny
 
 from roboaux_lab.config import RunConfig
@@ -15,26 +16,8 @@ from roboaux_lab.train.errors import PackError
 from roboaux_lab.train.loop import PackTrainer, train_pack
 from roboaux_lab.train.sink import MemorySink
 
-TIMING = ("perf/", "total/duration")
 ALL_AUX = ["tc", "prop", "caus", "repeat", "predict"]
 ROBOTIC = ["tc", "prop", "caus", "repeat"]
-
-
-def curves(sink: MemorySink, member: int) -> list[tuple[int, dict[str, float]]]:
-    return [
-        (ep, {k: v for k, v in m.items() if not k.startswith(TIMING)})
-        for mem, ep, m in sink.epochs
-        if mem == member
-    ]
-
-
-def assert_same(a: list[tuple[int, dict[str, float]]], b: list[tuple[int, dict[str, float]]]) -> None:
-    assert [ep for ep, _ in a] == [ep for ep, _ in b]
-    for (ep, ma), (_, mb) in zip(a, b, strict=True):
-        assert ma.keys() == mb.keys(), ep
-        for k in ma:
-            same = ma[k] == mb[k] or (math.isnan(ma[k]) and math.isnan(mb[k]))
-            assert same, f"epoch {ep} {k}: {ma[k]} != {mb[k]}"
 
 
 def test_same_config_and_seed_give_identical_metrics(gradient_path: str) -> None:
@@ -73,13 +56,9 @@ PACK_CASES = [
 def test_a_pack_gives_each_member_its_solo_curve_bit_for_bit(
     gradient_path: str, profile: str, losses: list[str]
 ) -> None:
-    cfgs = [tiny(profile, seed=s, aux__losses=losses, ddpg__backprop=gradient_path) for s in (3, 1, 2)]
-    pack = MemorySink()
-    train_pack(cfgs, pack)
-    for member, cfg in enumerate(cfgs):
-        solo = MemorySink()
-        train_pack([cfg], solo)
-        assert_same(curves(pack, member), curves(solo, 0))
+    assert_pack_equals_solo(
+        [tiny(profile, seed=s, aux__losses=losses, ddpg__backprop=gradient_path) for s in (3, 1, 2)]
+    )
 
 
 def test_pack_members_must_agree_on_the_main_step() -> None:

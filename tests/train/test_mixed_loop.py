@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from curve_helpers import Curve, assert_same, curves
 from lab_fixtures import tiny as tiny_1m
 
 from roboaux_lab.agent import kernels
@@ -19,9 +20,7 @@ from roboaux_lab.train.errors import PackError
 from roboaux_lab.train.loop import PackTrainer, train_pack
 from roboaux_lab.train.sink import MemorySink
 
-TIMING = ("perf/", "total/duration")
 FIG5 = [[], ["tc"], ["prop"], ["caus"], ["repeat"], ["predict"]]
-Curve = list[tuple[int, dict[str, float]]]
 _SOLO: dict[tuple[str, str], Curve] = {}
 
 
@@ -29,14 +28,6 @@ def tiny(profile: str = "thesis", **overrides: object) -> RunConfig:
     """lab_fixtures.tiny with a replay of 2000: a pack's first touch of 1e6-row buffers (a huge
     page per member and array) costs more than its training at these sizes."""
     return tiny_1m(profile, ddpg__replay_size=2000, **overrides)
-
-
-def curves(sink: MemorySink, member: int) -> Curve:
-    return [
-        (ep, {k: v for k, v in m.items() if not k.startswith(TIMING)})
-        for mem, ep, m in sink.epochs
-        if mem == member
-    ]
 
 
 def solo(cfg: RunConfig) -> Curve:
@@ -47,15 +38,6 @@ def solo(cfg: RunConfig) -> Curve:
         train_pack([cfg], sink)
         _SOLO[key] = curves(sink, 0)
     return _SOLO[key]
-
-
-def assert_same(a: Curve, b: Curve, what: str) -> None:
-    assert [ep for ep, _ in a] == [ep for ep, _ in b], what
-    for (ep, ma), (_, mb) in zip(a, b, strict=True):
-        assert ma.keys() == mb.keys(), f"{what} epoch {ep}: {sorted(ma.keys() ^ mb.keys())}"
-        for k in ma:
-            same = ma[k] == mb[k] or (math.isnan(ma[k]) and math.isnan(mb[k]))
-            assert same, f"{what} epoch {ep} {k}: {ma[k]} != {mb[k]}"
 
 
 def assert_solo_curves(cfgs: list[RunConfig]) -> MemorySink:

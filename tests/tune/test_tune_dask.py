@@ -3,7 +3,6 @@ LocalCluster at 127.0.0.1 (SQLite: every worker on this host), real tiny Pendulu
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import optuna
@@ -20,29 +19,16 @@ from roboaux_lab.tune import optuna_storage, trial_cells
 distributed = pytest.importorskip("distributed")
 
 
-@pytest.fixture
-def cluster() -> Iterator[object]:
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0"
-    ) as c:
-        yield c
+def _sweep(folder: Path, trials: int, **fields: object) -> None:
+    """Sweep "d": lambda searched on Pendulum-v1, one seed, the smoke budget."""
+    search = {"aux.lam": {"type": "float", "low": 1.0, "high": 100.0, "log": True}}
+    spec = {"name": "d", "envs": ["Pendulum-v1"], "seeds": [0], "budget": "smoke", "trials": trials}
+    write_sweep(folder, {**spec, "search": search, **fields})
 
 
 @pytest.mark.slow
 def test_a_sweep_on_dask_slots(tmp_path: Path, cluster: object) -> None:
-    write_sweep(
-        tmp_path,
-        {
-            "name": "d",
-            "envs": ["Pendulum-v1"],
-            "seeds": [0],
-            "budget": "smoke",
-            "trials": 3,
-            "base": {**TINY_BASE, "aux.losses": ["caus"], "loop.epochs": 3},
-            "search": {"aux.lam": {"type": "float", "low": 1.0, "high": 100.0, "log": True}},
-            "pruner": "none",
-        },
-    )
+    _sweep(tmp_path, 3, base={**TINY_BASE, "aux.losses": ["caus"], "loop.epochs": 3}, pruner="none")
     db = tmp_path / "db" / "store.sqlite"
     args = ["tune", "run", "d", "--studies-dir", str(tmp_path), "--db", str(db), "--poll", "0.5"]
     args += ["--runs-dir", str(tmp_path / "runner"), "--executor", "dask"]
@@ -62,17 +48,7 @@ def test_a_sweep_on_dask_slots(tmp_path: Path, cluster: object) -> None:
 
 
 def test_a_scheduler_without_dask_is_one_line(tmp_path: Path) -> None:
-    write_sweep(
-        tmp_path,
-        {
-            "name": "d",
-            "envs": ["Pendulum-v1"],
-            "seeds": [0],
-            "budget": "smoke",
-            "trials": 1,
-            "search": {"aux.lam": {"type": "float", "low": 1.0, "high": 100.0, "log": True}},
-        },
-    )
+    _sweep(tmp_path, 1)
     db = tmp_path / "store.sqlite"
     args = ["tune", "run", "d", "--studies-dir", str(tmp_path), "--db", str(db), "--scheduler", "tcp://h:1"]
     result = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
