@@ -16,8 +16,8 @@ steps, target update), aux step, metrics/diagnostics (gradient statistics, per-s
 epoch's metrics, the sink), train loop (the rest of a train cycle), eval env step, eval (ours),
 checkpoint, other (the epoch's time no wrapper saw).
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/phases.py [--envs Humanoid-v5 ...] [--aux none caus]
-        [--pack 3] [--epochs 1]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/phases.py [--envs Humanoid-v5 ...] [--aux none caus ...]
+        [--pack 3] [--epochs 1]   # --aux: none or one loss (tc, prop, caus, repeat, predict)
 
 ``profile_epoch(cfgs, epochs)`` is what bench/study.py imports: phase -> seconds per steady epoch.
 """
@@ -56,7 +56,8 @@ PHASES = (
     "other",
 )  # fmt: skip
 ENVS = ("HalfCheetah-v5", "Ant-v5", "Humanoid-v5", "HumanoidStandup-v5")
-AUX_SETS = {"none": [], "caus": ["caus"]}
+AUX_SETS: dict[str, list[str]] = {"none": []} | {n: [n] for n in ("tc", "prop", "caus", "repeat", "predict")}
+DEFAULT_AUX = ("none", "caus")
 
 
 class Clock:
@@ -228,7 +229,7 @@ def _in_tree(tree: Path, args: argparse.Namespace, env: str, aux: str) -> dict[s
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--envs", nargs="+", default=list(ENVS))
-    ap.add_argument("--aux", nargs="+", default=list(AUX_SETS), choices=list(AUX_SETS))
+    ap.add_argument("--aux", nargs="+", default=list(DEFAULT_AUX), choices=list(AUX_SETS))
     ap.add_argument("--pack", type=int, default=3)
     ap.add_argument("--epochs", type=int, default=1)
     ap.add_argument("--profile", default="thesis")
