@@ -31,3 +31,9 @@ class Predict:
         assert x.head is not None
         h = block(x.head, "pred.h", torch.cat([x.z0, x.a], -1))
         return prediction(linear(h, x.head["pred.out.w"], x.head["pred.out.b"]), x.obs1)
+
+    def head_grad(self, out: Tensor, x: AuxBatch) -> tuple[Tensor, Tensor]:
+        """The loss of the head's output ``out`` (..., B, obs) and d loss / d out = out - s~'
+        (the manual aux step's closed form, agent/gradients/heads.py), a fresh tensor."""
+        e = out - x.obs1  # one difference for both: (p - t)^2 has the bits of (t - p)^2
+        return 0.5 * (e * e).sum((-2, -1)), e

@@ -33,6 +33,7 @@ from roboaux_lab.agent.diagnostics import grad_stats, health
 from roboaux_lab.agent.gradients import MainResult, Step
 from roboaux_lab.agent.gradients import backprop as bp
 from roboaux_lab.agent.gradients.checks import manual_refusal
+from roboaux_lab.agent.gradients.heads import Heads, head_refusal
 from roboaux_lab.agent.parts import Objective, Optimisers, PackNets, TrainBatch
 from roboaux_lab.config import RunConfig
 from roboaux_lab.losses.combine import stacked_slopes, term_weights
@@ -87,6 +88,10 @@ class ManualPath:
         w, ratio = objective.weights, objective.aux_ratio
         names, norm = self.loss_names, objective.norm
         self.term_weights = term_weights(names, norm, weights=w, aux_ratio=ratio) if names else None
+        # losses with heads of their own (predict): closed forms through the heads (heads.py)
+        self.head_why = head_refusal(objective, nets) if optim.aux is not None and nets.heads else None
+        ok = optim.aux is not None and nets.heads and self.head_why is None
+        self.heads = Heads(nets, objective, optim) if ok else None
 
     def _owner_views(self) -> Params:
         bank = self.owner_bank
@@ -102,14 +107,15 @@ class ManualPath:
         if self.cfg.aux.update == "joint" and obj.owners:
             out["main"] = "aux.update = joint puts the aux terms in the main losses"
         if self.optim.aux is not None:
-            open_form = [n for n, lo in obj.losses.items() if not hasattr(lo, "grad")]
-            headed = sorted({key.split("/")[1] for key in self.nets.heads})
+            open_form = [
+                n for n, lo in obj.losses.items() if not hasattr(lo, "grad") and not hasattr(lo, "head_grad")
+            ]
             if open_form:
                 verb = "has" if len(open_form) == 1 else "have"
                 out["aux"] = f"{', '.join(open_form)} {verb} no closed form"
-            elif headed:
-                out["aux"] = f"{', '.join(headed)} {'trains a head' if len(headed) == 1 else 'train heads'}"
-            elif not obj.trains_repr:
+            elif self.head_why is not None:  # e.g. a head beside a representation loss
+                out["aux"] = self.head_why
+            elif not obj.trains_repr and self.heads is None:
                 out["aux"] = "the aux losses train only their heads"
         return out
 
@@ -213,8 +219,8 @@ class ManualPath:
         owners, k = obj.owners, len(obj.owners)
         names = ["z0"] + [z for z in ("z1", "zk", "zk1") if z in obj.needs]
         with torch.no_grad():
-            x = _inputs(b, names)
             owner_repr = self.owner_repr if self.owner_repr is not None else self._owner_views()
+            x = _inputs(b, names)
             z, tape = bp.representation_fwd(owner_repr, (x,) * k if k > 1 else x)
             # owners on a leading axis (k, S, ...): the batch data broadcast over it, unrepeated
             zs = dict(zip(names, z.view(k, s, *z.shape[1:]).split(b.obs0.shape[1], 2), strict=True))
@@ -222,9 +228,11 @@ class ManualPath:
                 zs["z0"], zs.get("z1"), zs.get("zk"), zs.get("zk1"),
                 b.act, b.actk, b.rew, b.rewk, self.cfg.aux.lam, b.mask,
             )  # fmt: skip
+            heads = self.heads
+            in_heads = heads.forward(zs["z0"], b) if heads is not None else {}
             values, coefs = [], []
-            for loss in obj.losses.values():
-                value, c = loss.grad(t)  # type: ignore[attr-defined]
+            for name, loss in obj.losses.items():
+                value, c = (in_heads[name], None) if name in in_heads else loss.grad(t)  # type: ignore[attr-defined]
                 values.append(value)
                 coefs.append(c)
             stacked = torch.stack(values)  # (loss, owner, member)
@@ -233,15 +241,22 @@ class ManualPath:
             slopes = slopes.unsqueeze(-1)
             total: Coefs = {}
             for li, c in enumerate(coefs):
-                add_coefs(total, c, slopes[li])
-            g_z = torch.empty_like(z)  # every piece's gradient written in place: no concatenation
-            rows = b.obs0.shape[1]
-            g4 = g_z.view(k, s, len(names) * rows, -1)
-            z_grads(t, total, {zn: g4[:, :, i * rows : (i + 1) * rows] for i, zn in enumerate(names)})
-            g_r: dict[str, Tensor] = dict(self.g_owner_views)
-            bp.representation_bwd(owner_repr, tape, g_z, g_r)
-            flat = self.g_owner
-            flats = self._normalised(optim.aux_sets, list(flat.split(s)))
+                if c is not None:
+                    add_coefs(total, c, slopes[li])
+            head_slopes = {n: slopes[self.loss_names.index(n)] for n in in_heads}
+            flats: list[Tensor] = []  # the owners' representations' (none where only heads train)
+            if obj.trains_repr:
+                g_z = torch.empty_like(z)  # every piece's gradient written in place: no concatenation
+                rows = b.obs0.shape[1]
+                g4 = g_z.view(k, s, len(names) * rows, -1)
+                z_grads(t, total, {zn: g4[:, :, i * rows : (i + 1) * rows] for i, zn in enumerate(names)})
+                if heads is not None:  # the heads' dL/dz0 joins the closed forms'
+                    heads.backward(head_slopes, g4[:, :, :rows])
+                bp.representation_bwd(owner_repr, tape, g_z, dict(self.g_owner_views))
+                flats = list(self.g_owner.split(s))
+            elif heads is not None:
+                heads.backward(head_slopes, None)
+            flats = self._normalised(optim.aux_sets, flats if heads is None else heads.flats(flats))
             optim.aux.step(flats)
         stats: dict[str, Tensor] = {}
         if record:

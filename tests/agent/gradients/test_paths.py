@@ -110,8 +110,8 @@ SELECTED = [
     ("manual", {"aux__losses": ["caus"]}, True, ["manual.main", "autograd.aux"], None),
     ("manual", {"aux__losses": ["caus"], "loop__diag_every_epoch": False}, False,
      ["manual.main", "manual.aux"], "main and aux steps: manual ({ops})"),
-    ("manual", {"aux__losses": ["caus", "predict"]}, False, ["manual.main", "autograd.aux"],
-     "main step: manual ({ops}); aux step: autograd (torch ops; predict has no closed form)"),
+    ("manual", {"aux__losses": ["caus", "predict"]}, False, ["manual.main", "manual.aux"],
+     "main and aux steps: manual ({ops}), autograd (torch ops) on the one diagnostics step per epoch"),
     ("manual", {"aux__losses": ["caus"], "aux__update": "joint"}, False, ["autograd.main"],
      "main step: autograd (torch ops; aux.update = joint puts the aux terms in the main losses); "
      "no separate aux step"),
