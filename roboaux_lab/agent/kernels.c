@@ -17,37 +17,93 @@
 #include <math.h>
 #include <string.h>
 
-#define LANES 16
+#define LANES 16 /* as two 8-float vectors: lo holds lanes 0-7, hi lanes 8-15 */
+/* Rows per block. A row's moments are a chain of dependent steps (sum, divide, centred sum,
+ * divide, sqrt), so one row at a time leaves the core waiting on their latency; a block's rows
+ * take each step side by side, their chains independent. Each row's arithmetic is unchanged, so
+ * are the bits (bench/kernels.py compares them with the one-row-at-a-time kernels). The backward
+ * keeps four accumulators per row, hence a smaller block (8 would spill registers). */
+#define FWD_BLOCK 8
+#define BWD_BLOCK 4
+#define INLINE static inline __attribute__((always_inline))
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wpsabi" /* no AVX: the vector helpers are inlined, no ABI to keep */
+#endif
 
-static inline float lane_sum(const float *acc) {
-    float s8[8], s4[4];
-    for (int j = 0; j < 8; j++) s8[j] = acc[j] + acc[j + 8];
-    for (int j = 0; j < 4; j++) s4[j] = s8[j] + s8[j + 4];
+/* Lane j of a vector op is the scalar op on lane j (IEEE, no reassociation): the LANES
+ * accumulators as vectors, so that a block's accumulators stay in registers (a float[8][16]
+ * array of them was spilled to the stack). */
+typedef float v8 __attribute__((vector_size(32)));
+typedef float v4 __attribute__((vector_size(16)));
+typedef int v8i __attribute__((vector_size(32)));
+typedef float v8u __attribute__((vector_size(32), aligned(4), may_alias));
+
+INLINE v8 ld(const float *p) { return *(const v8u *)p; }
+
+/* the accumulators in a fixed order: s8[j] = a[j] + a[j + 8], s4[j] = s8[j] + s8[j + 4],
+ * then (s4[0] + s4[2]) + (s4[1] + s4[3]) */
+INLINE float lane_sum(v8 lo, v8 hi) {
+    const v8 s8 = lo + hi;
+    const v4 s4 = (v4){s8[0], s8[1], s8[2], s8[3]} + (v4){s8[4], s8[5], s8[6], s8[7]};
     return (s4[0] + s4[2]) + (s4[1] + s4[3]);
 }
 
-/* mean and 1 / sqrt(var + eps) of one row (biased variance, two passes, as LayerNorm) */
-static inline void row_moments(const float *restrict x, long d, float eps, float *mean, float *rstd) {
-    float acc[LANES] = {0};
+/* mean and 1 / sqrt(var + eps) of R rows x + r * d (biased variance, two passes, as LayerNorm) */
+INLINE void block_moments(int R, const float *restrict x, long d, float eps, float *mean, float *rstd) {
+    v8 lo[FWD_BLOCK], hi[FWD_BLOCK];
+    float mu[FWD_BLOCK];
+    for (int r = 0; r < R; r++) lo[r] = hi[r] = (v8){0};
     long i = 0;
     for (; i + LANES <= d; i += LANES)
-        for (int j = 0; j < LANES; j++) acc[j] += x[i + j];
-    float s = lane_sum(acc);
-    for (; i < d; i++) s += x[i];
-    const float mu = s / (float)d;
-    float acc2[LANES] = {0};
-    for (i = 0; i + LANES <= d; i += LANES)
-        for (int j = 0; j < LANES; j++) {
-            const float c = x[i + j] - mu;
-            acc2[j] += c * c;
+        for (int r = 0; r < R; r++) {
+            lo[r] += ld(x + r * d + i);
+            hi[r] += ld(x + r * d + i + 8);
         }
-    float v = lane_sum(acc2);
-    for (; i < d; i++) {
-        const float c = x[i] - mu;
-        v += c * c;
+    const long tail = i;
+    for (int r = 0; r < R; r++) {
+        float s = lane_sum(lo[r], hi[r]);
+        for (i = tail; i < d; i++) s += x[r * d + i];
+        mu[r] = s / (float)d;
+        lo[r] = hi[r] = (v8){0};
     }
-    *mean = mu;
-    *rstd = 1.0f / sqrtf(v / (float)d + eps);
+    for (i = 0; i + LANES <= d; i += LANES)
+        for (int r = 0; r < R; r++) {
+            const v8 cl = ld(x + r * d + i) - mu[r], ch = ld(x + r * d + i + 8) - mu[r];
+            lo[r] += cl * cl;
+            hi[r] += ch * ch;
+        }
+    for (int r = 0; r < R; r++) {
+        float v = lane_sum(lo[r], hi[r]);
+        for (i = tail; i < d; i++) {
+            const float c = x[r * d + i] - mu[r];
+            v += c * c;
+        }
+        mean[r] = mu[r];
+        rstd[r] = 1.0f / sqrtf(v / (float)d + eps);
+    }
+}
+
+INLINE void fwd_block(int R, long d, const float *restrict x, const float *restrict g,
+                      const float *restrict be, float eps, float *restrict y, float *restrict mean,
+                      float *restrict rstd) {
+    block_moments(R, x, d, eps, mean, rstd);
+    for (int r = 0; r < R; r++) {
+        const float mu = mean[r], rs = rstd[r];
+        for (long i = 0; i < d; i++) {
+            const float v = (x[r * d + i] - mu) * rs * g[i] + be[i];
+            y[r * d + i] = v < 0.0f ? 0.0f : v;
+        }
+    }
+}
+
+/* one member's b rows; inlined with d == 64 and with any d, so the common width unrolls fully */
+INLINE void fwd_member(long b, long d, const float *restrict x, const float *restrict g,
+                       const float *restrict be, float eps, float *restrict y, float *restrict mean,
+                       float *restrict rstd) {
+    long r = 0;
+    for (; r + FWD_BLOCK <= b; r += FWD_BLOCK)
+        fwd_block(FWD_BLOCK, d, x + r * d, g, be, eps, y + r * d, mean + r, rstd + r);
+    for (; r < b; r++) fwd_block(1, d, x + r * d, g, be, eps, y + r * d, mean + r, rstd + r);
 }
 
 /* out = relu((h - mean) * rstd * gamma + beta); NaN propagates, as torch.relu */
@@ -55,21 +111,104 @@ void ln_relu_fwd(long n, long b, long d, const float *restrict h, const float *r
                  const float *restrict beta, long bs, float eps, float *restrict out,
                  float *restrict mean, float *restrict rstd) {
     for (long m = 0; m < n; m++) {
-        const float *g = gamma + m * gs, *be = beta + m * bs;
-        for (long r = 0; r < b; r++) {
-            const long row = m * b + r;
-            const float *x = h + row * d;
-            float *y = out + row * d;
-            float mu, rs;
-            row_moments(x, d, eps, &mu, &rs);
-            mean[row] = mu;
-            rstd[row] = rs;
-            for (long i = 0; i < d; i++) {
-                const float v = (x[i] - mu) * rs * g[i] + be[i];
-                y[i] = v < 0.0f ? 0.0f : v;
+        const long o = m * b;
+        if (d == 64)
+            fwd_member(b, 64, h + o * d, gamma + m * gs, beta + m * bs, eps, out + o * d, mean + o, rstd + o);
+        else
+            fwd_member(b, d, h + o * d, gamma + m * gs, beta + m * bs, eps, out + o * d, mean + o, rstd + o);
+    }
+}
+
+/* 8 lanes of the backward's row sums: gx = gh * gamma and gx * xhat, gh = gy [out > 0] */
+INLINE void bwd_sums(const float *restrict gy, const float *restrict o, const float *restrict x,
+                     const float *restrict g, float mu, float rs, v8 *a1, v8 *a2) {
+    const v8 gh = (v8)((v8i)ld(gy) & (ld(o) > 0.0f)); /* o > 0 ? gy : +0.0f (all bits clear) */
+    const v8 xh = (ld(x) - mu) * rs, gx = gh * ld(g);
+    *a1 += gx;
+    *a2 += gx * xh;
+}
+
+/* R rows' dh, and (acc) their terms added to dg, dbe, dbi row after row, as one row at a time did */
+INLINE void bwd_block(int R, int acc, long d, const float *restrict gy, const float *restrict o,
+                      const float *restrict x, const float *restrict mean, const float *restrict rstd,
+                      const float *restrict g, float *restrict dx, float *restrict dg, float *restrict dbe,
+                      float *restrict dbi) {
+    v8 l1[BWD_BLOCK], h1[BWD_BLOCK], l2[BWD_BLOCK], h2[BWD_BLOCK];
+    float m1[BWD_BLOCK], m2[BWD_BLOCK];
+    for (int r = 0; r < R; r++) l1[r] = h1[r] = l2[r] = h2[r] = (v8){0};
+    long i = 0;
+    for (; i + LANES <= d; i += LANES)
+        for (int r = 0; r < R; r++) {
+            const long e = r * d + i;
+            bwd_sums(gy + e, o + e, x + e, g + i, mean[r], rstd[r], &l1[r], &l2[r]);
+            bwd_sums(gy + e + 8, o + e + 8, x + e + 8, g + i + 8, mean[r], rstd[r], &h1[r], &h2[r]);
+        }
+    const long tail = i;
+    for (int r = 0; r < R; r++) {
+        const float mu = mean[r], rs = rstd[r];
+        float s1 = lane_sum(l1[r], h1[r]), s2 = lane_sum(l2[r], h2[r]);
+        for (i = tail; i < d; i++) {
+            const long k = r * d + i;
+            const float gh = o[k] > 0.0f ? gy[k] : 0.0f, xh = (x[k] - mu) * rs, gx = gh * g[i];
+            s1 += gx;
+            s2 += gx * xh;
+        }
+        m1[r] = s1 / (float)d;
+        m2[r] = s2 / (float)d;
+    }
+    for (int r = 0; r < R; r++) {
+        const float mu = mean[r], rs = rstd[r];
+        if (acc) {
+            for (i = 0; i < d; i++) {
+                const long k = r * d + i;
+                const float gh = o[k] > 0.0f ? gy[k] : 0.0f, xh = (x[k] - mu) * rs;
+                const float v = rs * (gh * g[i] - m1[r] - xh * m2[r]);
+                dx[k] = v;
+                dg[i] += gh * xh;
+                dbe[i] += gh;
+                dbi[i] += v;
+            }
+            /* the sums go through memory row after row, as before: else the compiler keeps them
+             * in registers, and when both addends are NaN, which NaN the sum keeps can change */
+            __asm__ volatile("" ::: "memory");
+        } else {
+            for (i = 0; i < d; i++) {
+                const long k = r * d + i;
+                const float gh = o[k] > 0.0f ? gy[k] : 0.0f, xh = (x[k] - mu) * rs;
+                dx[k] = rs * (gh * g[i] - m1[r] - xh * m2[r]);
             }
         }
     }
+}
+
+/* rows r0 .. r1 - 1 of one member (pointers at its row 0) */
+INLINE void bwd_rows(long r0, long r1, int acc, long d, const float *restrict gy, const float *restrict o,
+                     const float *restrict x, const float *restrict mean, const float *restrict rstd,
+                     const float *restrict g, float *restrict dx, float *restrict dg, float *restrict dbe,
+                     float *restrict dbi) {
+    long r = r0;
+    for (; r + BWD_BLOCK <= r1; r += BWD_BLOCK) {
+        const long e = r * d;
+        bwd_block(BWD_BLOCK, acc, d, gy + e, o + e, x + e, mean + r, rstd + r, g, dx + e, dg, dbe, dbi);
+    }
+    for (; r < r1; r++) {
+        const long e = r * d;
+        bwd_block(1, acc, d, gy + e, o + e, x + e, mean + r, rstd + r, g, dx + e, dg, dbe, dbi);
+    }
+}
+
+INLINE void bwd_member(long b, long d, long rows, const float *restrict gy, const float *restrict o,
+                       const float *restrict x, const float *restrict mean, const float *restrict rstd,
+                       const float *restrict g, float *restrict dx, float *restrict dg, float *restrict dbe,
+                       float *restrict dbi) {
+    const long split = dg != 0 ? (rows < b ? rows : b) : 0; /* rows before it add to the sums */
+    if (dg != 0) {
+        memset(dg, 0, d * sizeof(float));
+        memset(dbe, 0, d * sizeof(float));
+        memset(dbi, 0, d * sizeof(float));
+        bwd_rows(0, split, 1, d, gy, o, x, mean, rstd, g, dx, dg, dbe, dbi);
+    }
+    bwd_rows(split, b, 0, d, gy, o, x, mean, rstd, g, dx, 0, 0, 0);
 }
 
 /* dh = dL/dh from gy = dL/dout; dgamma, dbeta, dbias (NULL: not wanted) over the first `rows` rows.
@@ -83,52 +222,14 @@ void ln_relu_bwd(long n, long b, long d, long rows, const float *restrict gy, co
     /* ps: the member stride of dgamma, dbeta and dbias (views into a flat gradient buffer) */
     const int params = dgamma != 0;
     for (long m = 0; m < n; m++) {
+        const long o = m * b, e = o * d;
         const float *g = gamma + m * gs;
         float *dg = params ? dgamma + m * ps : 0, *dbe = params ? dbeta + m * ps : 0;
         float *dbi = params ? dbias + m * ps : 0;
-        if (params) {
-            memset(dg, 0, d * sizeof(float));
-            memset(dbe, 0, d * sizeof(float));
-            memset(dbi, 0, d * sizeof(float));
-        }
-        for (long r = 0; r < b; r++) {
-            const long row = m * b + r;
-            const float *x = h + row * d, *o = out + row * d, *gyr = gy + row * d;
-            float *dx = dh + row * d;
-            const float mu = mean[row], rs = rstd[row];
-            const int acc = params && r < rows;
-            float a1[LANES] = {0}, a2[LANES] = {0};
-            long i = 0;
-            for (; i + LANES <= d; i += LANES)
-                for (int j = 0; j < LANES; j++) {
-                    const long k = i + j;
-                    const float gh = o[k] > 0.0f ? gyr[k] : 0.0f, xh = (x[k] - mu) * rs, gx = gh * g[k];
-                    a1[j] += gx;
-                    a2[j] += gx * xh;
-                }
-            float s1 = lane_sum(a1), s2 = lane_sum(a2);
-            for (; i < d; i++) {
-                const float gh = o[i] > 0.0f ? gyr[i] : 0.0f, xh = (x[i] - mu) * rs, gx = gh * g[i];
-                s1 += gx;
-                s2 += gx * xh;
-            }
-            const float m1 = s1 / (float)d, m2 = s2 / (float)d;
-            if (acc) {
-                for (i = 0; i < d; i++) {
-                    const float gh = o[i] > 0.0f ? gyr[i] : 0.0f, xh = (x[i] - mu) * rs;
-                    const float v = rs * (gh * g[i] - m1 - xh * m2);
-                    dx[i] = v;
-                    dg[i] += gh * xh;
-                    dbe[i] += gh;
-                    dbi[i] += v;
-                }
-            } else {
-                for (i = 0; i < d; i++) {
-                    const float gh = o[i] > 0.0f ? gyr[i] : 0.0f, xh = (x[i] - mu) * rs;
-                    dx[i] = rs * (gh * g[i] - m1 - xh * m2);
-                }
-            }
-        }
+        if (d == 64)
+            bwd_member(b, 64, rows, gy + e, out + e, h + e, mean + o, rstd + o, g, dh + e, dg, dbe, dbi);
+        else
+            bwd_member(b, d, rows, gy + e, out + e, h + e, mean + o, rstd + o, g, dh + e, dg, dbe, dbi);
     }
 }
 
