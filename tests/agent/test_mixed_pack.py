@@ -168,7 +168,10 @@ def test_a_members_state_loads_into_a_pack_of_another_composition() -> None:
         assert_same_tree(second.member_state(mine), first.member_state(theirs), f"member {theirs}")
 
 
-def test_the_job_log_describes_each_member() -> None:
+def test_the_job_log_describes_each_member(monkeypatch: pytest.MonkeyPatch) -> None:
+    from roboaux_lab.losses.predict import Predict
+
+    monkeypatch.delattr(Predict, "head_grad")  # an arm whose aux step goes to autograd
     cfgs = [tiny(seed=0), tiny(seed=0, aux__losses=["caus"]), tiny(seed=0, aux__losses=["caus", "predict"])]
     ag = pack_of(cfgs)
     alone = [pack_of([c]).gradients for c in cfgs]
