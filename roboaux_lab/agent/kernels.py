@@ -112,19 +112,22 @@ def library() -> ctypes.CDLL | None:
     except (OSError, subprocess.SubprocessError) as exc:
         _reason = str(exc)[:200]
     else:
-        p, i, f = ctypes.c_void_p, ctypes.c_long, ctypes.c_float
-        lib.ln_relu_fwd.argtypes = [i, i, i, p, p, i, p, i, f, p, p, p]
-        lib.ln_relu_fwd.restype = None
-        lib.ln_relu_bwd.argtypes = [i, i, i, i, p, p, p, p, p, p, i, p, p, p, p, i]
-        lib.ln_relu_bwd.restype = None
-        lib.gather_norm.argtypes = [i, i, p, i, i, p, p, f, p]
-        lib.gather_norm.restype = None
-        lib.l2_grad.argtypes = [i, i, p, i, p, i, p, p, p]
-        lib.l2_grad.restype = None
-        _lib = lib
+        _lib = declare(lib)
         return _lib
     warnings.warn(f"roboaux: {unavailable()}", RuntimeWarning, stacklevel=2)
     return None
+
+
+def declare(lib: ctypes.CDLL) -> ctypes.CDLL:
+    """``lib`` with its kernels' argument types set (bench/kernels.py loads another build so)."""
+    p, i, f = ctypes.c_void_p, ctypes.c_long, ctypes.c_float
+    lib.ln_relu_fwd.argtypes = [i, i, i, p, p, i, p, i, f, p, p, p]
+    lib.ln_relu_bwd.argtypes = [i, i, i, i, p, p, p, p, p, p, i, p, p, p, p, i]
+    lib.gather_norm.argtypes = [i, i, p, i, i, p, p, f, p]
+    lib.l2_grad.argtypes = [i, i, p, i, p, i, p, p, p]
+    for fn in (lib.ln_relu_fwd, lib.ln_relu_bwd, lib.gather_norm, lib.l2_grad):
+        fn.restype = None
+    return lib
 
 
 def unavailable() -> str | None:
@@ -141,8 +144,8 @@ def reset() -> None:
 
 
 def _check(t: Tensor, name: str) -> None:
-    # the cheapest tests first (each call is ~1 us of an update's ~30): is_cpu, not device.type
-    if not (t.is_cpu and t.is_contiguous() and t.dtype == _f32()):
+    # the cheapest tests first (each call is ~0.2 us of a wrapper's ~5): is_cpu, not device.type
+    if not (t.is_cpu and t.is_contiguous() and t.dtype == _F32):
         raise ValueError(
             f"{name}: the C kernels need contiguous float32 on the CPU, got {t.dtype} {t.stride()} {t.device}"
         )
@@ -150,50 +153,39 @@ def _check(t: Tensor, name: str) -> None:
 
 def _member_stride(t: Tensor, name: str, n: int, d: int) -> int:
     """Member stride of an (n, 1, d) parameter view whose rows are contiguous."""
-    if not (t.is_cpu and t.dtype == _f32() and t.stride(-1) == 1):
-        raise ValueError(f"{name}: the C kernels need float32 CPU rows of stride 1, got {t.stride()}")
+    st = t.stride()  # one tuple: t.stride(i) costs as much per call
+    if not (t.is_cpu and t.dtype == _F32 and st[-1] == 1):
+        raise ValueError(f"{name}: the C kernels need float32 CPU rows of stride 1, got {st}")
     if t.shape != (n, 1, d):
         raise ValueError(f"{name}: shape {tuple(t.shape)}, the kernels need {(n, 1, d)}")
-    return t.stride(0)
+    return st[0]
 
 
 _F32: object = None
+_TORCH: Any = None
 
 
-def _f32() -> object:
-    """torch.float32, imported on first use (this module loads without torch)."""
-    global _F32
-    if _F32 is None:
+def _torch() -> Any:
+    """torch, imported on first use (this module loads without torch); sets ``_F32``."""
+    global _F32, _TORCH
+    if _TORCH is None:
         import torch
 
-        _F32 = torch.float32
-    return _F32
+        _TORCH, _F32 = torch, torch.float32
+    return _TORCH
 
 
 def ln_relu_fwd(
     lib: ctypes.CDLL, h: Tensor, gamma: Tensor, beta: Tensor, eps: float
 ) -> tuple[Tensor, Tensor, Tensor]:
     """relu(LN(h) * gamma + beta) of h (N, B, D), and LN's mean and rstd (N, B)."""
-    import torch
-
+    torch = _torch()
     _check(h, "h")
     n, b, d = h.shape
-    out = torch.empty_like(h)
-    mean, rstd = torch.empty(n, b), torch.empty(n, b)
-    lib.ln_relu_fwd(
-        n,
-        b,
-        d,
-        h.data_ptr(),
-        gamma.data_ptr(),
-        _member_stride(gamma, "gamma", n, d),
-        beta.data_ptr(),
-        _member_stride(beta, "beta", n, d),
-        eps,
-        out.data_ptr(),
-        mean.data_ptr(),
-        rstd.data_ptr(),
-    )
+    gs, bs = _member_stride(gamma, "gamma", n, d), _member_stride(beta, "beta", n, d)
+    out, mean, rstd = torch.empty_like(h), torch.empty(n, b), torch.empty(n, b)
+    lib.ln_relu_fwd(n, b, d, h.data_ptr(), gamma.data_ptr(), gs, beta.data_ptr(), bs, eps, out.data_ptr(),
+                    mean.data_ptr(), rstd.data_ptr())  # fmt: skip
     return out, mean, rstd
 
 
@@ -212,46 +204,42 @@ def ln_relu_bwd(
     """dL/dh, and (when ``params``) the gradients of gamma, beta and the linear bias (N, 1, D)
     summed over the first ``rows`` rows (all when None). ``dest``: where to write those three
     (rows of stride 1 and one member stride: views into a flat gradient buffer, no copy)."""
-    import torch
-
+    torch = _torch()
     gy = gy.contiguous()
-    for t, name in ((gy, "gy"), (out, "out"), (h, "h"), (mean, "mean"), (rstd, "rstd")):
-        _check(t, name)
-    n, b, d = h.shape
-    if gy.shape != h.shape or out.shape != h.shape or mean.shape != (n, b) or rstd.shape != (n, b):
+    _check(gy, "gy")
+    _check(out, "out")
+    _check(h, "h")
+    _check(mean, "mean")
+    _check(rstd, "rstd")
+    shape = h.shape
+    n, b, d = shape
+    if gy.shape != shape or out.shape != shape or mean.shape != (n, b) or rstd.shape != (n, b):
         raise ValueError(
             f"shapes gy {tuple(gy.shape)}, out {tuple(out.shape)} and stats do not match h {(n, b, d)}"
         )
-    if rows is not None and not 0 <= rows <= b:
+    if rows is None:
+        rows = b
+    elif not 0 <= rows <= b:
         raise ValueError(f"rows={rows} outside [0, {b}]")
+    gs = _member_stride(gamma, "gamma", n, d)
     dh = torch.empty_like(h)
-    grads = (dest if dest is not None else tuple(torch.empty(n, 1, d) for _ in range(3))) if params else None
+    grads: tuple[Tensor, Tensor, Tensor] | None = None
+    ptrs: tuple[int | None, int | None, int | None] = (None, None, None)
     ps = d
-    if grads is not None and dest is not None:
-        strides = {
-            _member_stride(g, name, n, d) for g, name in zip(dest, ("dgamma", "dbeta", "dbias"), strict=True)
-        }
-        if len(strides) != 1:
-            raise ValueError(f"dest: the three gradients need one member stride, got {sorted(strides)}")
-        ps = strides.pop()
-    ptrs = [g.data_ptr() for g in grads] if grads is not None else [None, None, None]
-    lib.ln_relu_bwd(
-        n,
-        b,
-        d,
-        b if rows is None else rows,
-        gy.data_ptr(),
-        out.data_ptr(),
-        h.data_ptr(),
-        mean.data_ptr(),
-        rstd.data_ptr(),
-        gamma.data_ptr(),
-        _member_stride(gamma, "gamma", n, d),
-        dh.data_ptr(),
-        *ptrs,
-        ps,
-    )
-    return dh, grads  # type: ignore[return-value]
+    if params:
+        if dest is None:
+            grads = (torch.empty(n, 1, d), torch.empty(n, 1, d), torch.empty(n, 1, d))
+        else:
+            grads = dest
+            names = ("dgamma", "dbeta", "dbias")
+            ps, *more = (_member_stride(g, nm, n, d) for g, nm in zip(dest, names, strict=True))
+            if more != [ps, ps]:
+                got = sorted({ps, *more})
+                raise ValueError(f"dest: the three gradients need one member stride, got {got}")
+        ptrs = (grads[0].data_ptr(), grads[1].data_ptr(), grads[2].data_ptr())
+    lib.ln_relu_bwd(n, b, d, rows, gy.data_ptr(), out.data_ptr(), h.data_ptr(), mean.data_ptr(),
+                    rstd.data_ptr(), gamma.data_ptr(), gs, dh.data_ptr(), *ptrs, ps)  # fmt: skip
+    return dh, grads
 
 
 def gather_norm(
@@ -262,6 +250,7 @@ def gather_norm(
     row's address (a numpy uintp array, len = out's rows) into arrays the caller keeps alive."""
     import numpy as np
 
+    _torch()  # sets _F32 for _check
     _check(out, "out")
     d = out.shape[-1]
     n = out.numel() // d if d else 0
@@ -284,11 +273,10 @@ def gather_norm(
 def l2_grad(lib: ctypes.CDLL, g: Tensor, f: Tensor, coef: Tensor, scale: Tensor) -> Tensor:
     """g + f * (coef * scale) for g, f (N, W) rows of stride 1, coef (W,), scale (N,) per member:
     torch.addcmul(g, f, coef * scale[:, None])'s bits, in one pass and one new tensor."""
-    import torch
-
+    torch = _torch()
     n, w = g.shape
     for t, name in ((g, "g"), (f, "f")):
-        if not (t.is_cpu and t.dtype == _f32() and t.stride(-1) == 1) or t.shape != (n, w):
+        if not (t.is_cpu and t.dtype == _F32 and t.stride(-1) == 1) or t.shape != (n, w):
             raise ValueError(f"{name}: float32 CPU rows (N, W) = {(n, w)} of stride 1 needed, got {t.shape}")
     _check(coef, "coef")
     _check(scale, "scale")
