@@ -59,8 +59,9 @@ class AuxLoss(Protocol):
 
     # Optional: ``grad(t: PairTerms) -> (loss (S,), coefficients)``, the analytic gradient as
     # per-sample coefficients on the batch's shared differences (see functional.PairTerms).
-    # With it the aux step runs without autograd (``ddpg.backprop = manual``); a loss without
-    # it (predict) makes the step use autograd.
+    # With it the aux step runs without autograd (``ddpg.backprop = manual``). A loss with a
+    # head gives instead ``head_grad(out, x) -> (loss (S,), d loss / d out)`` on its head's
+    # output (predict; agent/gradients/heads.py); a loss with neither makes the step use autograd.
 
 
 class NoHead:

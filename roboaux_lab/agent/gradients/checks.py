@@ -15,8 +15,9 @@ their derivatives. Anything else would get wrong gradients without an error, so
 Config fields and what the manual path does with them: ``net.width``, ``net.depth``,
 ``net.layer_norm``, ``net.init`` (initial values only) implemented; ``net.critic_action = input``
 refused (the four representations no longer stack); ``ddpg.critic_l2 = 0`` skips the L2 term;
-``aux.update = joint`` main step on autograd; losses without a closed form (predict) or with
-heads: aux step on autograd; the per-epoch diagnostics
+``aux.update = joint`` main step on autograd; losses without a closed form (``grad``, or
+``head_grad`` for a head: agent/gradients/heads.py probes those): aux step on autograd; the
+per-epoch diagnostics
 (``loop.diag_every_epoch``) on autograd; every other field acts outside the gradients
 (optimisers, sampling, normaliser constants) and is shared by both paths.
 """
