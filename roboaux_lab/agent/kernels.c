@@ -168,8 +168,8 @@ INLINE void bwd_block(int R, int acc, long d, const float *restrict gy, const fl
                 dbe[i] += gh;
                 dbi[i] += v;
             }
-            /* the sums go through memory row after row, as before: else the compiler keeps them
-             * in registers, and when both addends are NaN, which NaN the sum keeps can change */
+            /* the sums go through memory row after row, as in the one-row kernel (held in
+             * registers instead, a sum of two NaNs may keep the other addend's payload) */
             __asm__ volatile("" ::: "memory");
         } else {
             for (i = 0; i < d; i++) {
