@@ -29,15 +29,15 @@ import torch
 from torch import Tensor
 
 from roboaux_lab.agent import kernels
-from roboaux_lab.agent.diagnostics import grad_stats, health
+from roboaux_lab.agent.diagnostics import health
 from roboaux_lab.agent.gradients import MainResult, Step
 from roboaux_lab.agent.gradients import backprop as bp
 from roboaux_lab.agent.gradients.checks import manual_refusal
 from roboaux_lab.agent.gradients.heads import Heads, head_refusal
+from roboaux_lab.agent.gradients.shared import AuxStep
 from roboaux_lab.agent.parts import Objective, Optimisers, PackNets, TrainBatch
 from roboaux_lab.config import RunConfig
-from roboaux_lab.losses.combine import stacked_slopes, term_weights
-from roboaux_lab.losses.functional import Coefs, PairTerms, add_coefs, z_grads
+from roboaux_lab.losses.combine import term_weights
 from roboaux_lab.losses.normalisers.base import Stateless
 from roboaux_lab.stacked import FlatParams, Params, const, flat_views
 
@@ -92,6 +92,7 @@ class ManualPath:
         self.head_why = head_refusal(objective, nets) if optim.aux is not None and nets.heads else None
         ok = optim.aux is not None and nets.heads and self.head_why is None
         self.heads = Heads(nets, objective, optim) if ok else None
+        self._alone: AuxStep | None = None  # this path's aux step on its own (built on first use)
 
     def _owner_views(self) -> Params:
         bank = self.owner_bank
@@ -213,57 +214,11 @@ class ManualPath:
     # --- the aux step -------------------------------------------------------------------------
 
     def aux(self, b: TrainBatch, record: bool) -> dict[str, Tensor]:
-        """The separate aux step: the closed-form dL/dz of every loss, one backward through g."""
-        obj, optim, s = self.objective, self.optim, self.members
-        assert optim.aux is not None
-        owners, k = obj.owners, len(obj.owners)
-        names = ["z0"] + [z for z in ("z1", "zk", "zk1") if z in obj.needs]
-        with torch.no_grad():
-            owner_repr = self.owner_repr if self.owner_repr is not None else self._owner_views()
-            x = _inputs(b, names)
-            z, tape = bp.representation_fwd(owner_repr, (x,) * k if k > 1 else x)
-            # owners on a leading axis (k, S, ...): the batch data broadcast over it, unrepeated
-            zs = dict(zip(names, z.view(k, s, *z.shape[1:]).split(b.obs0.shape[1], 2), strict=True))
-            t = PairTerms(
-                zs["z0"], zs.get("z1"), zs.get("zk"), zs.get("zk1"),
-                b.act, b.actk, b.rew, b.rewk, self.cfg.aux.lam, b.mask,
-            )  # fmt: skip
-            heads = self.heads
-            in_heads = heads.forward(zs["z0"], b) if heads is not None else {}
-            values, coefs = [], []
-            for name, loss in obj.losses.items():
-                value, c = (in_heads[name], None) if name in in_heads else loss.grad(t)  # type: ignore[attr-defined]
-                values.append(value)
-                coefs.append(c)
-            stacked = torch.stack(values)  # (loss, owner, member)
-            assert self.term_weights is not None
-            slopes = stacked_slopes(stacked, self.loss_names, list(owners), obj.norm, self.term_weights)
-            slopes = slopes.unsqueeze(-1)
-            total: Coefs = {}
-            for li, c in enumerate(coefs):
-                if c is not None:
-                    add_coefs(total, c, slopes[li])
-            head_slopes = {n: slopes[self.loss_names.index(n)] for n in in_heads}
-            flats: list[Tensor] = []  # the owners' representations' (none where only heads train)
-            if obj.trains_repr:
-                g_z = torch.empty_like(z)  # every piece's gradient written in place: no concatenation
-                rows = b.obs0.shape[1]
-                g4 = g_z.view(k, s, len(names) * rows, -1)
-                z_grads(t, total, {zn: g4[:, :, i * rows : (i + 1) * rows] for i, zn in enumerate(names)})
-                if heads is not None:  # the heads' dL/dz0 joins the closed forms'
-                    heads.backward(head_slopes, g4[:, :, :rows])
-                bp.representation_bwd(owner_repr, tape, g_z, dict(self.g_owner_views))
-                flats = list(self.g_owner.split(s))
-            elif heads is not None:
-                heads.backward(head_slopes, None)
-            flats = self._normalised(optim.aux_sets, flats if heads is None else heads.flats(flats))
-            optim.aux.step(flats)
-        stats: dict[str, Tensor] = {}
-        if record:
-            for li, name in enumerate(self.loss_names):
-                stats.update({f"aux/{o}/{name}": stacked[li, i] for i, o in enumerate(owners)})
-            stats.update(grad_stats("grads/aux", flats, optim.aux_sets))
-        return stats
+        """The separate aux step: the closed-form dL/dz of every loss, one backward through g
+        (:mod:`~roboaux_lab.agent.gradients.shared`, which also runs several groups' at once)."""
+        if self._alone is None:
+            self._alone = AuxStep([self])
+        return self._alone.run([b], record)[0]
 
 
 def _times(x: Tensor | float, c: float, like: Tensor) -> Tensor:
@@ -278,15 +233,6 @@ def _rows(p: Params, a: int, b: int | None = None) -> Params:
 
 def _cache_rows(c: bp.BlockCache, a: int, b: int) -> bp.BlockCache:
     return type(c)(bp.member_rows(c.x, a, b), *(None if t is None else t[a:b] for t in c[1:]))  # type: ignore[arg-type]
-
-
-def _inputs(b: TrainBatch, names: list[str]) -> Tensor:
-    """The normalised observations of ``names`` side by side on the batch axis."""
-    if b.obs_all is not None and b.obs_all.shape[1] == len(names) * b.obs0.shape[1]:
-        return b.obs_all  # the batch was drawn as exactly these, in this order
-    obs = {"z0": b.obs0, "z1": b.obs1, "zk": b.obsk, "zk1": b.obsk1}
-    parts = [t for t in (obs[z] for z in names) if t is not None]
-    return torch.cat(parts, 1) if len(parts) > 1 else parts[0]
 
 
 def _coefficients(f: FlatParams, l2: dict[str, float]) -> Tensor | None:
