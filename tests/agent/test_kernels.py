@@ -191,3 +191,64 @@ def test_the_wrappers_refuse_what_the_c_loops_cannot_read(lib: object) -> None:
         kernels.ln_relu_fwd(lib, h.double(), gamma, beta, LN_EPS)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="shape"):
         kernels.ln_relu_fwd(lib, h, gamma[:1], beta, LN_EPS)  # type: ignore[arg-type]
+
+
+def _lane_sum(x: Tensor) -> Tensor:
+    """Row sums as the kernels add: 16 accumulators over the full chunks of 16, reduced as
+    (a[j] + a[j + 8]), then (s[j] + s[j + 4]), then (s[0] + s[2]) + (s[1] + s[3]); the tail after."""
+    *lead, d = x.shape
+    acc, full = torch.zeros(*lead, 16), d - d % 16
+    for i in range(0, full, 16):
+        acc = acc + x[..., i : i + 16]
+    s8 = acc[..., :8] + acc[..., 8:]
+    s4 = s8[..., :4] + s8[..., 4:]
+    s = (s4[..., 0] + s4[..., 2]) + (s4[..., 1] + s4[..., 3])
+    for i in range(full, d):
+        s = s + x[..., i]
+    return s
+
+
+@pytest.mark.parametrize("d", [64, 100, 17, 8])
+def test_the_mean_sums_in_the_fixed_lane_order(lib: object, d: int) -> None:
+    g = torch.Generator().manual_seed(d)
+    h = torch.randn(3, 10, d, generator=g) * torch.logspace(-3, 3, d)[torch.randperm(d, generator=g)]
+    gamma, beta = params(3, d)
+    _, mean, _ = kernels.ln_relu_fwd(lib, h, gamma, beta, LN_EPS)  # type: ignore[arg-type]
+    want = _lane_sum(h) / d  # adds and one division: no rounding the compiler may choose
+    assert torch.equal(mean.view(torch.int32), want.view(torch.int32))
+    in_order = torch.zeros(3, 10)
+    for i in range(d):
+        in_order = in_order + h[..., i]
+    assert d < 16 or not torch.equal(in_order / d, want)  # the order shows in these bits
+
+
+@pytest.mark.parametrize("d", [64, 40, 18])  # 40, 18: the general loops, tails of 8 and 2
+def test_exact_inputs_give_the_hand_checked_bits(lib: object, d: int) -> None:
+    """Rows mu + c, c = +-32 as many of each: mean mu, variance 1024 (+ eps rounds away), rstd
+    1 / 32 and xhat = +-1 exactly; gamma powers of two, beta and gy multiples of 1/8. So every
+    product below is exact, every row sum too, and each other add, division and sqrt rounds
+    once, fused or not: the bits follow from the formulas, written here in float32 torch ops."""
+    n, b, rows = 2, 6, 4
+    g = torch.Generator().manual_seed(7)
+    sign = torch.where(torch.rand(n, b, d, generator=g).argsort(-1) < d // 2, 1.0, -1.0)
+    mu = torch.randint(-8, 9, (n, b, 1), generator=g).float() / 4
+    h = mu + 32 * sign
+    gamma = 2.0 ** torch.randint(-2, 3, (n, 1, d), generator=g).float()
+    beta = torch.randint(-16, 17, (n, 1, d), generator=g).float() / 8
+    gy = torch.randint(-16, 17, (n, b, d), generator=g).float() / 8
+    out, mean, rstd = kernels.ln_relu_fwd(lib, h, gamma, beta, LN_EPS)  # type: ignore[arg-type]
+    dh, pg = kernels.ln_relu_bwd(lib, gy, out, h, mean, rstd, gamma, rows, True)  # type: ignore[arg-type]
+    assert pg is not None
+    want_rstd = 1 / torch.sqrt(torch.full((n, b), 1024.0) + torch.tensor(LN_EPS))
+    assert torch.equal(want_rstd, torch.full((n, b), 1 / 32))
+    xhat = sign * 32 * want_rstd[..., None]
+    want_out = torch.relu(xhat * gamma + beta)  # xhat * gamma exact: one rounding either way
+    gh = torch.where(want_out > 0, gy, torch.zeros(()))
+    m1, m2 = (gh * gamma).sum(-1) / d, (gh * gamma * xhat).sum(-1) / d  # exact sums
+    want_dh = want_rstd[..., None] * (gh * gamma - m1[..., None] - xhat * m2[..., None])
+    sums = [torch.zeros(n, 1, d) for _ in range(3)]
+    for r in range(rows):  # row after row, as the kernels add them
+        sums = [s + t[:, r : r + 1] for s, t in zip(sums, (gh * xhat, gh, want_dh), strict=True)]
+    assert torch.equal(mean, mu.squeeze(-1)) and (out == 0).any() and (out > 0).any()
+    for got, want in zip((rstd, out, dh, *pg), (want_rstd, want_out, want_dh, *sums), strict=True):
+        assert torch.equal(got.view(torch.int32), want.contiguous().view(torch.int32))
