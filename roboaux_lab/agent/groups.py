@@ -4,12 +4,13 @@ An *arm* is the members whose configs are equal but for the seed; they sit on co
 [start, stop) of the pack. The pack shares one main step (:mod:`roboaux_lab.agent.pack`); each
 arm that trains something in a separate aux step is an :class:`AuxGroup`: its own objective,
 heads, Adam and gradient path, on a row view of the pack's banks (:meth:`PackNets.rows`), so
-its updates land in the pack's weights without a copy.
+its updates land in the pack's weights without a copy. Groups on the manual path whose aux
+steps read the same blocks of the same owners run them as one pass (:func:`aux_passes`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -19,6 +20,7 @@ from torch import Tensor
 from roboaux_lab.agent.gradients import GradientPath, Step
 from roboaux_lab.agent.gradients.autograd import AutogradPath
 from roboaux_lab.agent.gradients.manual import ManualPath
+from roboaux_lab.agent.gradients.shared import AuxStep, share_key
 from roboaux_lab.agent.parts import Objective, Optimisers, PackNets, TrainBatch
 from roboaux_lab.config import RunConfig
 from roboaux_lab.config.packing import arm_config
@@ -102,6 +104,26 @@ def build_group(
         if "aux" not in reasons:
             path = hand
     return AuxGroup(cfg, a, b, nets, objective, optim, grad, path, reasons)
+
+
+def aux_passes(groups: Sequence[AuxGroup]) -> list[tuple[list[int], AuxStep | None]]:
+    """The groups' aux steps as passes, in order of each pass's first group: the indices of groups
+    that share one representation pass (manual, equal :func:`share_key`) with their
+    :class:`AuxStep`; a group that cannot share on its own, with None (it runs its path's aux)."""
+    parts: list[list[int]] = []
+    manual: dict[int, ManualPath] = {}
+    by_key: dict[Hashable, list[int]] = {}
+    for i, g in enumerate(groups):
+        key = share_key(g.path) if isinstance(g.path, ManualPath) else None
+        if key is None:
+            parts.append([i])
+            continue
+        manual[i] = g.path  # type: ignore[assignment]  # a ManualPath: checked above
+        if key in by_key:
+            by_key[key].append(i)
+        else:
+            parts.append(by_key.setdefault(key, [i]))
+    return [(idx, AuxStep([manual[i] for i in idx]) if len(idx) > 1 else None) for idx in parts]
 
 
 def fresh_norm(cfg: RunConfig) -> Normaliser:

@@ -32,6 +32,7 @@ from roboaux_lab.agent.groups import (
     Calibration,
     RowStats,
     arm_ranges,
+    aux_passes,
     build_group,
     fresh_norm,
     measure,
@@ -91,6 +92,8 @@ class PackAgent:
                 group = build_group(self.cfgs[a], self.nets, a, b, op, manual)
                 if group is not None:
                     self.groups.append(group)
+        self.passes = aux_passes(self.groups)
+        """The groups' aux steps as passes (shared where they can be; see update)."""
         self.gradients = self._summary()
         """Which path computes each step, for the job log (one line per distinct account)."""
 
@@ -194,16 +197,27 @@ class PackAgent:
         # the groups' rows are disjoint: their Adam steps wait for the last group, then run as
         # one fused launch per (lr, eps) (the same bits as one launch each)
         with one_launch() if len(self.groups) > 1 else nullcontext():
-            for g in self.groups:
-                gb = b.rows(g.start, g.stop, g.pairs)
-                if diagnose:
+            if diagnose:
+                for g in self.groups:
+                    gb = b.rows(g.start, g.stop, g.pairs)
                     rl = MainResult({}, [f[g.start : g.stop] for f in main.flat_actor],
                                     [f[g.start : g.stop] for f in main.flat_critic])  # fmt: skip
                     out.append(RowStats(g.start, g.stop, g.autograd.aux(gb, record, rl=rl)))
-                else:
-                    out.append(RowStats(g.start, g.stop, g.path.aux(gb, record)))
+            else:
+                out += self._aux(b, record)
         self.nets.soft_update(self.cfg.ddpg.tau)
         return out
+
+    def _aux(self, b: TrainBatch, record: bool) -> list[RowStats]:
+        """Each group's aux step, a pass at a time (groups that share run one representation
+        pass over all their members); the groups' statistics in the groups' order."""
+        stats: dict[int, dict[str, Tensor]] = {}
+        for idx, step in self.passes:
+            gs = [self.groups[i] for i in idx]
+            batches = [b.rows(g.start, g.stop, g.pairs) for g in gs]
+            got = step.run(batches, record) if step is not None else [gs[0].path.aux(batches[0], record)]
+            stats.update(zip(idx, got, strict=True))
+        return [RowStats(g.start, g.stop, stats[i]) for i, g in enumerate(self.groups)]
 
     # --- persistence --------------------------------------------------------------------------
 
