@@ -156,6 +156,9 @@ INLINE void bwd_block(int R, int acc, long d, const float *restrict gy, const fl
         m1[r] = s1 / (float)d;
         m2[r] = s2 / (float)d;
     }
+    /* gh * gamma again below, not the rounded gx of the sums: seen as the same product, the
+     * compiler could reuse gx, and gh * gamma - m1 would no longer be one fused multiply-add */
+    __asm__ volatile("" ::: "memory");
     for (int r = 0; r < R; r++) {
         const float mu = mean[r], rs = rstd[r];
         if (acc) {
