@@ -10,7 +10,9 @@ are contiguous. All S share one main step: the banks, its Adam and its normalise
 (:func:`~roboaux_lab.config.packing.main_norm`, the same bits as each member's own on that step).
 Each arm with aux losses is an :class:`~roboaux_lab.agent.groups.AuxGroup` over its rows
 [start, stop): its own objective, heads, Adam and aux gradient path, on row views of the banks
-(no copies). A member's curve and checkpoint are the ones it gets alone.
+(no copies); groups on the manual path that read the same blocks of the same owners run one
+representation pass for all their members (:func:`~roboaux_lab.agent.groups.aux_passes`). A
+member's curve and checkpoint are the ones it gets alone.
 """
 
 from __future__ import annotations

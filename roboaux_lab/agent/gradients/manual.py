@@ -12,7 +12,8 @@ operations:
   gradient (nothing lands on the critic's parameters);
 * the critic's L2 term lives on the flat buffers (one coefficient per float);
 * the aux step takes each loss's closed-form dL/dz and backpropagates once through the stacked
-  owners' representations.
+  owners' representations (:mod:`~roboaux_lab.agent.gradients.shared`, where the aux groups of a
+  mixed pack that read the same blocks of the same owners share one such pass).
 
 It implements exactly the networks of :mod:`roboaux_lab.agent.networks` (Dense -> [LayerNorm] ->
 ReLU blocks, tanh actor head, the action entering the critic after its representation):
