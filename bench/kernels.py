@@ -10,13 +10,19 @@ compiler, into a temp dir, and loads the old revision's ``kernels.py`` wrappers 
    or into flat-buffer views; values scaled over decades, negative, with zeros, -0, denormals,
    NaN, +-inf and overflowing sums mixed in (in h, gy, out, gamma, beta); half the cases with
    torch's flush-denormal mode on, as the trainer runs. Both builds get the same inputs (the
-   backward the old forward's statistics); every output is compared bit for bit (int32 views,
-   NaN payloads included). Any difference: printed, exit status 1.
+   backward the old forward's statistics); every output is compared bit for bit (int32 views).
+   A differing bit outside NaNs, or a NaN where the other has none: printed, exit status 1.
+   Outputs whose NaNs alone differ (their sign: x86 returns the first operand's NaN when both
+   addends are NaN, and C leaves the operand order of a + b to the compiler; the old build is
+   not consistent there either, its vector loops and scalar tails order them differently) are
+   counted apart; they occur where one reduction meets NaNs of both signs (an input NaN and
+   the negative default NaN of inf - inf).
 2. Time: the trainer's shapes, each call through its own revision's wrapper (what an update
    pays) and the C call alone, old and new interleaved over ``--rounds`` rounds of ``--reps``
    calls, this thread's CPU clock; medians and old / new.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/kernels.py [--against REV] [--cases 300] [--rounds 7]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/kernels.py [--against REV] [--source PATH] [--cases 300]
+        [--rounds 7] [--reps 400] [--no-timing]
 """
 
 from __future__ import annotations
