@@ -103,10 +103,13 @@ def equals_alone(cfgs: list[RunConfig], monkeypatch: pytest.MonkeyPatch, aux_pas
     return pack
 
 
-ARMS = {
-    "tc+caus": ([["tc"], ["caus"]], 1),
-    "prop+repeat": ([["prop"], ["repeat"]], 1),
-    "figure5": (FIG5, 3),  # tc+caus, prop+repeat, predict (one block: alone)
+ARMS: dict[str, tuple[list[list[str]], dict[str, Any], int]] = {
+    "tc+caus": ([["tc"], ["caus"]], {}, 1),
+    "tc+caus-critic": ([["tc"], ["caus"]], {"aux__apply_to": "critic"}, 1),  # one owner: parts per group
+    "prop+repeat": ([["prop"], ["repeat"]], {}, 1),
+    "figure5": (FIG5, {}, 3),  # tc+caus, prop+repeat, predict (one block: alone)
+    # one loss under the normalisers of figure 8's first pack key: three groups, one pass
+    "figure8": ([["caus"], [], ["caus"]], {"norm__name": "none"}, 1),
 }
 
 
@@ -114,8 +117,11 @@ ARMS = {
 def test_arms_that_share_a_pass_equal_their_members_alone(
     arms: str, kernel_path: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    losses, passes = ARMS[arms]
-    pack = equals_alone([tiny(seed=s, aux__losses=a) for a in losses for s in (0, 1)], monkeypatch, passes)
+    losses, over, passes = ARMS[arms]
+    cfgs = [tiny(seed=s, aux__losses=a, **over) for a in losses for s in (0, 1)]
+    if arms == "figure8":  # the second caus arm: the initial normaliser (an arm of its own)
+        cfgs[4:] = [tiny(seed=s, aux__losses=["caus"], norm__name="initial") for s in (0, 1)]
+    pack = equals_alone(cfgs, monkeypatch, passes)
     shared = [idx for idx, step in pack.passes if step is not None]
     assert len(shared) == 1 + (arms == "figure5") and all(len(idx) == 2 for idx in shared)
 
