@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+from typing import Any
+
+import torch
 
 from roboaux_lab.config import RunConfig
 from roboaux_lab.train.loop import train_pack
@@ -42,3 +45,20 @@ def assert_pack_equals_solo(cfgs: list[RunConfig]) -> MemorySink:
         train_pack([cfg], solo)
         assert_same(curves(pack, member), curves(solo, 0), f"member {member}")
     return pack
+
+
+def assert_same_state(mine: Any, theirs: Any, where: str) -> None:
+    """Nested dicts, lists and tensors equal bit for bit (NaN where NaN), e.g. member_state()s."""
+    if isinstance(theirs, dict):
+        assert mine.keys() == theirs.keys(), where
+        for k in theirs:
+            assert_same_state(mine[k], theirs[k], f"{where}/{k}")
+    elif isinstance(theirs, list | tuple):
+        assert len(mine) == len(theirs), where
+        for i, (m, t) in enumerate(zip(mine, theirs, strict=True)):
+            assert_same_state(m, t, f"{where}[{i}]")
+    elif torch.is_tensor(theirs):
+        assert mine.shape == theirs.shape and mine.dtype == theirs.dtype, where
+        assert ((mine == theirs) | (mine.isnan() & theirs.isnan())).all(), where
+    else:
+        assert mine == theirs, where

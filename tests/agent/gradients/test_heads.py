@@ -8,6 +8,7 @@ from typing import Any
 
 import pytest
 import torch
+from curve_helpers import assert_same_state
 from lab_fixtures import tiny
 from torch import Tensor
 
@@ -142,22 +143,7 @@ def _members(cfgs: list[RunConfig]) -> None:
             assert mine.keys() == want.keys()
             assert all(torch.equal(mine[k], want[k]) for k in want), f"member {s} step {i}"
     for s, solo in enumerate(solos):
-        _same(pack.member_state(s), solo.member_state(0), f"member {s}")
-
-
-def _same(mine: Any, theirs: Any, where: str) -> None:
-    if isinstance(theirs, dict):
-        assert mine.keys() == theirs.keys(), where
-        for k in theirs:
-            _same(mine[k], theirs[k], f"{where}/{k}")
-    elif isinstance(theirs, list | tuple):
-        assert len(mine) == len(theirs), where
-        for i, (m, t) in enumerate(zip(mine, theirs, strict=True)):
-            _same(m, t, f"{where}[{i}]")
-    elif torch.is_tensor(theirs):
-        assert torch.equal(mine, theirs), where
-    else:
-        assert mine == theirs, where
+        assert_same_state(pack.member_state(s), solo.member_state(0), f"member {s}")
 
 
 @pytest.mark.parametrize("profile", [{}, HEAD_ONLY])

@@ -8,6 +8,7 @@ from typing import Any
 
 import pytest
 import torch
+from curve_helpers import assert_same_state
 from lab_fixtures import tiny
 from torch import Tensor
 
@@ -58,22 +59,6 @@ def count_passes(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     return calls
 
 
-def same(mine: Any, theirs: Any, where: str) -> None:
-    if isinstance(theirs, dict):
-        assert mine.keys() == theirs.keys(), where
-        for k in theirs:
-            same(mine[k], theirs[k], f"{where}/{k}")
-    elif isinstance(theirs, list | tuple):
-        assert len(mine) == len(theirs), where
-        for i, (m, t) in enumerate(zip(mine, theirs, strict=True)):
-            same(m, t, f"{where}[{i}]")
-    elif torch.is_tensor(theirs):
-        assert mine.shape == theirs.shape and mine.dtype == theirs.dtype, where
-        assert ((mine == theirs) | (mine.isnan() & theirs.isnan())).all(), where  # bit for bit
-    else:
-        assert mine == theirs, where
-
-
 def equals_alone(cfgs: list[RunConfig], monkeypatch: pytest.MonkeyPatch, aux_passes: int) -> PackAgent:
     """Three updates of the pack (the second and third recorded, with and without obs_all):
     ``aux_passes`` representation passes besides the main step's each; every member's statistics
@@ -97,9 +82,9 @@ def equals_alone(cfgs: list[RunConfig], monkeypatch: pytest.MonkeyPatch, aux_pas
                 for k, v in st.items()
             }
             mine = {k: v[s - a] for a, e, st in got if a <= s < e for k, v in st.items()}
-            same(mine, want, f"member {s} step {i}")
+            assert_same_state(mine, want, f"member {s} step {i}")
     for s, solo in enumerate(solos):
-        same(pack.member_state(s), solo.member_state(0), f"member {s}")
+        assert_same_state(pack.member_state(s), solo.member_state(0), f"member {s}")
     return pack
 
 
