@@ -142,9 +142,12 @@ def _instrument(t: PackTrainer, clock: Clock) -> None:
     _patch(a, "update", clock, "RL update")
     _patch(a.main_path, "main", clock, "RL update")
     _patch(a.nets, "soft_update", clock, "RL update")
-    # each arm's aux step (its configured path, and autograd for the diagnosed last step)
+    # each arm's aux step (its configured path, and autograd for the diagnosed last step), and
+    # the shared passes that run several arms' manual aux steps at once (agent._aux)
     for path in {id(p): p for g in a.groups for p in (g.path, g.autograd)}.values():
         _patch(path, "aux", clock, "aux step")
+    if hasattr(a, "_aux"):
+        _patch(a, "_aux", clock, "aux step")
     _patch(t, "_check_divergence", clock, "metrics/diagnostics")
     _patch(t.sink, "log_epoch", clock, "metrics/diagnostics")
     _patch(t.sink, "log_episodes", clock, "metrics/diagnostics")
