@@ -3,7 +3,7 @@
 The runner packs figure 5's HalfCheetah jobs (no aux, tc, prop, caus, repeat, predict x 3 seeds)
 into one mixed pack of 18, and Ant's (no aux, tc, prop x 3) into one of 9. This times
 ``PackAgent.update`` on synthetic batches (batch 64, pairs drawn, thesis profile, manual path),
-CPU clock, one thread, the trainer's kept heap (this tree's ``train/heap.py``, for either tree),
+CPU clock, one thread, glibc's heap kept (``bench/heap.py``'s setting, for either tree),
 20 untimed updates then ``--updates`` timed, in rounds that alternate the trees (a shared
 machine drifts); each tree runs in its own process (``--against``: a tree made
 with ``git archive REV | tar -x -C TREE``). Within this tree's process it also alternates blocks
@@ -31,10 +31,10 @@ SEEDS = 3
 
 CHILD = """
 import importlib.util, json, os, sys, time
-spec = importlib.util.spec_from_file_location("heap", sys.argv[3])  # this tree's, for both trees
+spec = importlib.util.spec_from_file_location("heap", sys.argv[3])  # bench/heap.py, for both trees
 heap = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(heap)
-heap.keep_heap()  # as the trainer does (roboaux_lab/train/heap.py)
+heap.keep_heap()  # steadier synthetic-batch timings (bench/heap.py)
 sys.path.insert(0, sys.argv[1])
 import torch
 from roboaux_lab.agent.ddpg import PackAgent, TrainBatch
@@ -79,7 +79,7 @@ print(json.dumps(got))
 def one(tree: Path, env: str, updates: int) -> dict[str, Any]:
     obs, act, arms = PACKS[env]
     arg = json.dumps([env, obs, act, arms, SEEDS, updates])
-    heap = Path(__file__).resolve().parents[1] / "roboaux_lab" / "train" / "heap.py"
+    heap = Path(__file__).with_name("heap.py")
     cmd = [sys.executable, "-c", CHILD, str(tree), arg, str(heap)]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])

@@ -1,9 +1,17 @@
-"""Whole epochs with glibc's default heap against the trainer's kept heap (roboaux_lab/train/heap.py).
+"""Whole epochs with glibc's default heap against a kept heap (fixed mmap and trim thresholds).
+
+An update loop on one synthetic batch (bench/aux_passes.py, bench/precision.py) allocates and
+frees the same tensors at every step, and glibc's dynamic thresholds unmap or trim them, so the
+next step faults them in again: HalfCheetah's pack of 18 took ~520 minor faults and 6.4 ms per
+update there, 4.4-4.9 ms with the heap kept. Whole epochs do not show it (2026-12-15: default /
+kept x1.00 HalfCheetah 18, x1.03 Ant 9, x1.00 Humanoid 3; ~2,500 faults per epoch, not per
+update), so the trainer leaves glibc's defaults alone; benches that time updates on synthetic
+batches call :func:`keep_heap` for steadier numbers.
 
 Each configuration trains in a fresh process per measurement, one untimed epoch then ``--epochs``
-timed ones (checkpoints included, as the runner's epochs), with the heap kept (what the trainer does) or with ``keep_heap`` patched out (glibc's defaults); the two
-alternate over ``--rounds``. Printed per configuration: seconds per epoch (median), minor page
-faults per epoch, and default / kept.
+timed ones (checkpoints included, as the runner's epochs), with the heap kept (:func:`keep_heap`)
+or glibc's defaults; the two alternate over ``--rounds``. Printed per configuration: seconds per
+epoch (median), minor page faults per epoch, and default / kept.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/heap.py [--rounds 2] [--epochs 1] [--quick]
 """
@@ -21,6 +29,21 @@ import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
+
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc's <malloc.h>
+
+
+def keep_heap() -> bool:
+    """Fixed glibc thresholds for this process: blocks below 64 MB stay in the heap when freed,
+    and the heap's top is trimmed only above 512 MB free. False where the C library is not glibc."""
+    import ctypes
+    import platform
+
+    if platform.libc_ver()[0] != "glibc":
+        return False
+    libc = ctypes.CDLL("libc.so.6")
+    return bool(libc.mallopt(M_MMAP_THRESHOLD, 64 << 20)) & bool(libc.mallopt(M_TRIM_THRESHOLD, 512 << 20))
+
 
 ARMS = ([], ["tc"], ["prop"], ["caus"], ["repeat"], ["predict"])  # figure 5's
 CONFIGS = {  # name: (env, aux sets of the pack's arms, seeds per arm)
@@ -43,8 +66,8 @@ def child(name: str, kept: bool, epochs: int, quick: bool) -> None:
     from roboaux_lab.train import loop
     from roboaux_lab.train.sink import MemorySink
 
-    if not kept:
-        loop.keep_heap = lambda: False  # type: ignore[assignment]  # glibc's defaults
+    if kept:
+        assert keep_heap(), "glibc's mallopt refused the thresholds"
     torch.set_num_threads(1)
     env, arms, seeds = (QUICK if quick else CONFIGS)[name]
     over: dict[str, object] = {"env.id": env}

@@ -36,7 +36,6 @@ from roboaux_lab.train import checkpoint as ckpt
 from roboaux_lab.train.arms import CallerSink, arm_order, check_pack, to_caller
 from roboaux_lab.train.batch import CycleBatches
 from roboaux_lab.train.explore import Acting
-from roboaux_lab.train.heap import keep_heap
 from roboaux_lab.train.metrics import CycleStats, MemberRuntime, epoch_metrics
 from roboaux_lab.train.resume import restore, save_checkpoints
 from roboaux_lab.train.sink import MetricSink
@@ -68,7 +67,6 @@ class PackTrainer:
         # Adam's second moments and tiny gradients drift into denormal floats, which x86 runs
         # ~100x slower: without this an epoch got 60% slower by epoch 4. Deterministic still.
         torch.set_flush_denormal(True)
-        keep_heap()  # the update's tensors reuse freed memory, not fresh pages (train/heap.py)
         self.workdirs = workdirs
         cfg, n = self.cfg, len(cfgs)
         self.envs = [make_env(cfg.env.id, cfg.env.kwargs) for _ in cfgs]
