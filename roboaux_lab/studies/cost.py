@@ -18,13 +18,13 @@ from dataclasses import dataclass
 
 from roboaux_lab.studies.expand import JobSpec
 
-MEMBER_EPOCH_S = {"Ant-v5": 1.67, "HalfCheetah-v5": 0.81, "Humanoid-v5": 2.86, "HumanoidStandup-v5": 3.21}
+MEMBER_EPOCH_S = {"Ant-v5": 1.64, "HalfCheetah-v5": 0.80, "Humanoid-v5": 2.76, "HumanoidStandup-v5": 3.12}
 """Seconds per member-epoch at the full config, by env: bench/study.py individual-losses, the
 runner's packs (HalfCheetah 18, Ant 9, Humanoid and HumanoidStandup 5 and 3 members), evaluation
 at full-length episodes and checkpoints included, start-up left out; wall clock with 2 probes at
-once on a 2-core machine (2026-12-15 19:14 UTC, load 0.55 at the start, 1.5 at the end). The code
-before the heap, kernel, predict and shared-pass speed-ups measured 1.75, 1.01, 2.91 and 3.35 at
-19:24, 6-14% more than on the idle machine of 17:10 (1.64, 0.92, 2.55, 3.17): machine drift."""
+once on a 2-core machine (2026-12-15 19:40 UTC, load 0.6 at the start, 1.7 at the end). The code
+before the kernel, predict and shared-pass speed-ups measured 1.75, 1.01, 2.91 and 3.35 at 19:24,
+on a machine then slower (its physics floor 3.2 h against 2.5 h); 1.64, 0.92, 2.55, 3.17 at 17:10."""
 DEFAULT_MEMBER_EPOCH_S = 2.5
 """For envs the table lacks."""
 PACK_START_S = 5.0
