@@ -210,18 +210,19 @@ class PackReplay:
             row = d * self.obs.itemsize
             addr = idx.astype(np.uintp) * np.uintp(row) + np.uintp(self.obs.ctypes.data)
             if len(ended[0]):  # the s_{t+1} slot of those parts reads the terminal observation
-                *at, s, p, pos = ended
-                fin = (first + s) * c + f[ended]
-                addr[(*at, s, p, 1, pos)] = fin.astype(np.uintp) * np.uintp(row) + np.uintp(
+                *at, es, ep, epos = ended  # (member, part, row) of each ended transition
+                fin = (first + es) * c + f[ended]
+                one = np.full_like(epos, 1)  # the s_{t+1} slot
+                addr[(*at, es, ep, one, epos)] = fin.astype(np.uintp) * np.uintp(row) + np.uintp(
                     self.final_obs.ctypes.data
                 )
             return kernels.gather_norm(lib, addr.reshape(-1), 2 * len(ends) * b, norm, out)
         flat = torch.from_numpy(self.obs).view(-1, d)
         torch.index_select(flat, 0, torch.from_numpy(idx.reshape(-1)), out=out.view(-1, d))
         if len(ended[0]):
-            *at, s, p, pos = ended
-            dest = (2 * p + 1) * b + pos  # the s_{t+1} slot of that part
-            out.numpy()[(*at, s, dest)] = self.final_obs[first + s, f[ended]]  # numpy: no index_put
+            *at, es, ep, epos = ended
+            dest = (2 * ep + 1) * b + epos  # the s_{t+1} slot of that part
+            out.numpy()[(*at, es, dest)] = self.final_obs[first + es, f[ended]]  # numpy: no index_put
         return out if norm is None else normalise_(out, *norm)
 
     def next_obs(self, idx: np.ndarray, members: slice | None = None) -> np.ndarray:
