@@ -62,3 +62,14 @@ def assert_same_state(mine: Any, theirs: Any, where: str) -> None:
         assert ((mine == theirs) | (mine.isnan() & theirs.isnan())).all(), where
     else:
         assert mine == theirs, where
+
+
+def assert_stats_equal_solos(got: list[Any], solos: list[Any], b: Any, record: bool, where: str) -> None:
+    """``got``, a pack's PackAgent.update(b, record) statistics, against one update of each member's
+    solo agent on its rows of ``b``: every member's statistics bit for bit its solo's."""
+    for s, solo in enumerate(solos):
+        want = {
+            k: v[0] for _, _, st in solo.update(b.rows(s, s + 1, solo.pairs), record) for k, v in st.items()
+        }
+        mine = {k: v[s - a] for a, e, st in got if a <= s < e for k, v in st.items()}
+        assert_same_state(mine, want, f"member {s} {where}")

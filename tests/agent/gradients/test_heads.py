@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 import torch
-from curve_helpers import assert_same_state
+from curve_helpers import assert_same_state, assert_stats_equal_solos
 from lab_fixtures import tiny
 from torch import Tensor
 
@@ -133,15 +133,7 @@ def _members(cfgs: list[RunConfig]) -> None:
     for i, record in enumerate([False, True]):
         b = batch(len(cfgs), obs, act, seed=i + 1)
         got = pack.update(b, record)
-        for s, solo in enumerate(solos):
-            want = {
-                k: v[0]
-                for _, _, st in solo.update(b.rows(s, s + 1, solo.pairs), record)
-                for k, v in st.items()
-            }
-            mine = {k: v[s - a] for a, e, st in got if a <= s < e for k, v in st.items()}
-            assert mine.keys() == want.keys()
-            assert all(torch.equal(mine[k], want[k]) for k in want), f"member {s} step {i}"
+        assert_stats_equal_solos(got, solos, b, record, f"step {i}")
     for s, solo in enumerate(solos):
         assert_same_state(pack.member_state(s), solo.member_state(0), f"member {s}")
 

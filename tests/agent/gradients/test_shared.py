@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 import torch
-from curve_helpers import assert_same_state
+from curve_helpers import assert_same_state, assert_stats_equal_solos
 from lab_fixtures import tiny
 from torch import Tensor
 
@@ -75,14 +75,7 @@ def equals_alone(cfgs: list[RunConfig], monkeypatch: pytest.MonkeyPatch, aux_pas
         calls.clear()
         got = pack.update(b, record)
         assert len(calls) == 1 + aux_passes, f"step {i}: {len(calls) - 1} aux passes"
-        for s, solo in enumerate(solos):
-            want = {
-                k: v[0]
-                for _, _, st in solo.update(b.rows(s, s + 1, solo.pairs), record)
-                for k, v in st.items()
-            }
-            mine = {k: v[s - a] for a, e, st in got if a <= s < e for k, v in st.items()}
-            assert_same_state(mine, want, f"member {s} step {i}")
+        assert_stats_equal_solos(got, solos, b, record, f"step {i}")
     for s, solo in enumerate(solos):
         assert_same_state(pack.member_state(s), solo.member_state(0), f"member {s}")
     return pack
