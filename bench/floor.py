@@ -1,0 +1,134 @@
+"""What a study's updates cost, and how much of it is fp32 products: the floor our code stands on.
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/floor.py [STUDY] [--pack 3] [--updates 40] [--json PATH]
+
+For every distinct arm of the study (env x aux config, up to seeds), a pack of ``--pack`` of its
+seeds runs ``PackAgent.update`` on a synthetic batch (batch 64, pairs drawn, the study's full
+config, glibc's heap kept as in bench/heap.py), one thread, CPU clock: 20 untimed updates, then
+``--updates`` timed, then as many under torch's profiler. Printed per arm, in ms per member-update:
+the whole update, the self time of the dense products (aten bmm, baddbmm, mm, addmm) and of
+Adam plus the target networks' soft update (aten _fused_adam_, lerp_), and the rest (every other
+op, the C kernels, Python). Then each part summed over the study's updates (epochs x cycles x
+train steps less the warm-up cycles, per job), in core-hours and in hours over 2 workers.
+
+Why it matters: fp32 products on these shapes already run near this core's peak (bench/
+precision.py and the issue's ~150 GFLOP/s), so their hours are what any fp32 implementation of
+the same update pays; the rest is what fusing could still remove. Physics is not in here: see
+bench/study.py's physics floor and its phase table (env step).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from heap import keep_heap  # noqa: E402
+
+GEMM = {"aten::bmm", "aten::baddbmm", "aten::mm", "aten::addmm"}
+ADAM = {"aten::_fused_adam_", "aten::lerp_"}
+WORKERS = 2
+
+
+def arms(study: str) -> list[tuple[str, str, list[Any], int]]:
+    """(env, arm label, the arm's job configs, updates per job) for each distinct arm, study order."""
+    from roboaux_lab.studies import expand, load_study
+
+    out: dict[str, tuple[str, str, list[Any], int]] = {}
+    for j in expand(load_study(study)):
+        key = j.config.without_seed().config_hash()
+        lp = j.config.loop
+        updates = (lp.epochs * lp.cycles - lp.warmup_cycles) * lp.train_steps
+        out.setdefault(key, (j.env, j.arm, [], updates))[2].append(j.config)
+    return list(out.values())
+
+
+def measure(cfgs: list[Any], pack: int, updates: int) -> dict[str, float]:
+    """ms per member-update: whole, products, Adam + soft update (one pack of ``pack`` seeds)."""
+    import torch
+    from torch.profiler import ProfilerActivity, profile
+
+    from roboaux_lab.agent.ddpg import PackAgent, TrainBatch
+    from roboaux_lab.agent.envs import env_dims, make_env
+    from roboaux_lab.config import apply_overrides
+
+    members = [apply_overrides(cfgs[0], {"seed": i}) for i in range(pack)]  # the arm, seeds 0..pack-1
+    env = make_env(cfgs[0].env.id)
+    obs, act = env_dims(env)
+    env.close()
+    agent = PackAgent(members, obs, act, [torch.Generator().manual_seed(i) for i in range(pack)])
+    g = torch.Generator().manual_seed(0)
+
+    def r(*s: int) -> torch.Tensor:
+        return torch.randn(*s, generator=g)
+
+    n, b = pack, 64
+    o = [r(n, b, obs) for _ in range(4)]
+    batch = TrainBatch(*o, r(n, b, act).tanh(), r(n, b, act).tanh(), r(n, b), r(n, b), torch.zeros(n, b),
+                       torch.rand(n, b, generator=g) > 0.3, torch.cat(o, 1))  # fmt: skip
+    for c in agent.calibrations():
+        c.measure(batch.rows(c.start, c.stop, True))
+    for _ in range(20):
+        agent.update(batch)
+    t0 = time.thread_time()
+    for _ in range(updates):
+        agent.update(batch)
+    whole = (time.thread_time() - t0) / updates
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(updates):
+            agent.update(batch)
+    ev = prof.key_averages()
+
+    def part(keys: set[str]) -> float:
+        return sum(e.self_cpu_time_total for e in ev if e.key in keys) / updates / 1e6
+
+    per = 1e3 / pack
+    return {"whole_ms": whole * per, "gemm_ms": part(GEMM) * per, "adam_ms": part(ADAM) * per}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("study", nargs="?", default="individual-losses")
+    ap.add_argument("--pack", type=int, default=3, help="members per measured pack (seeds of one arm)")
+    ap.add_argument("--updates", type=int, default=40, help="timed updates per arm (and as many profiled)")
+    ap.add_argument("--json", type=Path)
+    a = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(1)
+    keep_heap()
+    rows, hours = [], {"whole": 0.0, "gemm": 0.0, "adam": 0.0}
+    print(f"bench/floor.py {a.study}: pack of {a.pack}, {a.updates} updates timed, CPU clock, 1 thread")
+    head = f"{'env':20s} {'arm':24s} {'update':>8s} {'products':>9s} {'adam':>7s} {'rest':>7s}"
+    print(head + "  ms/member-update")
+    for env, label, cfgs, updates in arms(a.study):
+        m = measure(cfgs, a.pack, a.updates)
+        rest = m["whole_ms"] - m["gemm_ms"] - m["adam_ms"]
+        cells = f"{m['whole_ms']:8.3f} {m['gemm_ms']:9.3f} {m['adam_ms']:7.3f} {rest:7.3f}"
+        print(f"{env:20s} {label[:24]:24s} {cells}", flush=True)
+        jobs_updates = len(cfgs) * updates
+        for k in hours:
+            hours[k] += m[f"{k}_ms"] * 1e-3 * jobs_updates / 3600
+        rows.append({"env": env, "arm": label, "jobs": len(cfgs), "updates_per_job": updates, **m})
+    hours["rest"] = hours["whole"] - hours["gemm"] - hours["adam"]
+    jobs = sum(r["jobs"] for r in rows)
+    print(f"\nthe study's updates ({jobs} jobs), core-hours / hours over {WORKERS} workers:")
+    for k, label in (("whole", "whole updates"), ("gemm", "fp32 products"), ("adam", "Adam + soft update"),
+                     ("rest", "everything else")):  # fmt: skip
+        print(f"  {label:20s} {hours[k]:6.2f} / {hours[k] / WORKERS:5.2f} h")
+    if a.json:
+        out = {"study": a.study, "pack": a.pack, "arms": rows, "core_hours": hours}
+        a.json.write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
