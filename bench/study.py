@@ -6,7 +6,7 @@
 
 The study (a name in studies/ or a path) is expanded at the full budget. Two packings of its jobs,
 measured in the same run: the packs the runner forms (``studies.packs.plan_packs`` with the
-runner's memory-bounded sizes, mixed across arms, costliest first) and today's seed-only packs
+runner's memory-bounded sizes, mixed across arms, in its claim order) and today's seed-only packs
 (one arm's seeds, as many as fit, in study order). Every distinct pack (the same member configs
 up to seeds) is trained once, in a fresh process (bench/study_probe.py) as a runner worker is,
 ``--workers`` of them at once on one thread each: start-up, epoch 1 (warm-up and first
@@ -69,7 +69,7 @@ def seed_packs(jobs: Sequence[JobSpec], workers: int) -> list[list[JobSpec]]:
 
 def runner_packs(jobs: Sequence[JobSpec], workers: int) -> list[list[JobSpec]]:
     """The packs the runner's claims form on a fresh store, in claim order (``study run``'s sizes)."""
-    return plan_packs(jobs, memory.pack_sizes(jobs, workers))
+    return plan_packs(jobs, memory.pack_sizes(jobs, workers), workers)
 
 
 # --- running the probes -----------------------------------------------------------------------

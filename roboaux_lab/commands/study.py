@@ -91,7 +91,7 @@ def show(
 
     spec = load(name, env, seeds, budget, studies_dir, profile, set_)
     jobs = expand(spec)
-    packs = plan_packs(jobs, sizes_for(jobs, workers, pack))
+    packs = plan_packs(jobs, sizes_for(jobs, workers, pack), workers)
     Console().print(study_output.show(spec, jobs, estimate(packs, workers, store_rates(store_url(db), jobs))))
 
 
@@ -132,7 +132,7 @@ def plan(
             "the old version stay in the store under this study"
         )
     console.print(study_output.plan_table(views, retries, [a.label for a in spec.arms]))
-    cost = estimate(plan_packs(todo, sizes), workers, store_rates(url, jobs)) if todo else None
+    cost = estimate(plan_packs(todo, sizes, workers), workers, store_rates(url, jobs)) if todo else None
     console.print(study_output.plan_summary(views, retries, cost))
 
 

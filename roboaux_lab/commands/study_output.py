@@ -60,7 +60,7 @@ def packs_line(cost: Cost) -> str:
         f"{env} " + " + ".join(f"{k} x {n}" for n, k in sorted(by.items(), reverse=True))
         for env, by in sizes.items()
     ]
-    return f"packs ({len(cost.packs)}, claimed costliest first): " + "; ".join(parts)
+    return f"packs ({len(cost.packs)}, in claim order): " + "; ".join(parts)
 
 
 def rates_line(cost: Cost) -> str:

@@ -94,7 +94,8 @@ def pack_sizes(
     for key, members in by_key.items():
         biggest = max(member_bytes(j.config, *env_dims(j.env)) for j in members)
         fits = int((budget - PROCESS_BYTES) // biggest)
-        balanced = int(share / max(member_seconds(j) for j in members) + 1e-9)
+        mean = sum(member_seconds(j) for j in members) / len(members)  # packs mix the key's arms
+        balanced = int(share / mean + 1e-9)
         most = max(1, min(len(members), fits, balanced, cap or len(members)))
         packs = -(-len(members) // most)
         sizes[key] = -(-len(members) // packs)  # even split: no small remainder pack

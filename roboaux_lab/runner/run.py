@@ -93,7 +93,7 @@ def run_study(
     try:
         jobs = prepare_study(store, spec)
         sizes = pack_sizes(jobs, options.workers, options.pack)
-        order = claim_order(plan_packs(jobs, sizes))  # costliest packs first (studies/packs.py)
+        order = claim_order(plan_packs(jobs, sizes, options.workers))  # balanced over them: studies/packs.py
         coordinator = Coordinator(store, spec.store_name, jobs, sizes, order, options, events or NoEvents())
         with _sigterm_as_interrupt():
             coordinator.run()

@@ -22,7 +22,7 @@ class StudyPlan:
     sizes: dict[str, int]
     """The most members per pack, by pack key."""
     order: tuple[str, ...]
-    """Job hashes in claim order (costliest packs first)."""
+    """Job hashes in claim order (packs balanced over the workers: studies/packs.py)."""
 
     def covers(self, hashes: Iterable[str]) -> bool:
         """Whether the plan knows all these jobs (else the study grew since it was made)."""
@@ -65,4 +65,4 @@ def study_plan(
     jobs = stored_jobs(store, study)
     ram = total_ram() * max(workers, 1) / max(host_workers or workers, 1)  # memory per host worker
     sizes = pack_sizes(jobs, workers, pack, ram_bytes=int(ram))
-    return StudyPlan(study, tuple(jobs), sizes, tuple(claim_order(plan_packs(jobs, sizes))))
+    return StudyPlan(study, tuple(jobs), sizes, tuple(claim_order(plan_packs(jobs, sizes, workers))))

@@ -3,9 +3,10 @@
 A rate is the seconds one pack member costs per epoch of the full config (20 cycles x 100 env steps
 and their updates, evaluation and checkpoints included), in a mixed pack on one CPU thread with 2
 workers busy. The table below is the fallback: ``study show|plan`` use the rates measured in the
-store (:func:`roboaux_lab.db.member_epoch_rates`) for the envs it has finished epochs of. A pack
-costs :data:`PACK_START_S` plus the sum of its members' costs (jobs of one pack share env and
-schedule), and the wall time is the claim order's packs scheduled greedily over the workers
+store (:func:`roboaux_lab.db.member_epoch_rates`) for the envs it has finished epochs of. A member
+costs its env's rate times its arm's factor (:func:`aux_factor`: no aux is cheaper than an aux
+loss); a pack costs :data:`PACK_START_S` plus the sum of its members' costs (jobs of one pack share
+env and schedule), and the wall time is the claim order's packs scheduled greedily over the workers
 (:func:`schedule`), as the runner pulls them.
 """
 
@@ -31,6 +32,17 @@ PACK_START_S = 5.0
 """Starting a worker process (imports, envs), its claim and, on resume, loading its checkpoints."""
 FULL_EPOCH_STEPS = 20 * 100
 """Training env steps of one epoch of the full config (cycles x rollout steps): the table's unit."""
+AUX_FACTORS = {"none": 0.716, "tc": 1.007, "prop": 1.141, "caus": 1.004, "repeat": 1.115, "predict": 1.016}
+"""A member's cost relative to its env's rate, by aux loss ("none": no aux loss). From
+bench/study.py individual-losses' seed-only packs of 3 (2026-12-15, seconds per member-epoch, e.g.
+Humanoid none 1.71, tc 2.65, prop 3.12, caus 2.78, repeat 2.94, predict 2.58): each env's six arms
+divided by their mean, then averaged over the four envs, so figure 5's six arms average 1.0 and
+:data:`MEMBER_EPOCH_S` (their mean in mixed packs) keeps its meaning. Per env they differ little
+(no aux 0.65 on HalfCheetah and Humanoid, 0.78 on Ant and HumanoidStandup; the rest within
++-0.08): the runner's 11 measured packs of that run differ from this model by 3% rms (per-env
+factors 2%, one rate per env 9%)."""
+AUX_EXTRA_DEFAULT = sum(AUX_FACTORS.values()) / len(AUX_FACTORS) - AUX_FACTORS["none"]
+"""The extra over no aux of a loss the table lacks: the mean of the five."""
 
 
 def table_step_seconds(env: str) -> float:
@@ -65,9 +77,20 @@ def store_step_seconds(wall_s: float, packs: int, member_steps: int) -> float:
     return max(wall_s - packs * PACK_START_S, 0.1 * wall_s) / max(member_steps, 1)
 
 
+def aux_factor(losses: Sequence[str]) -> float:
+    """A member's cost relative to its env's rate (:data:`AUX_FACTORS`): no aux's factor plus each
+    loss's extra over it. Several losses (joint-losses' "all") add their extras, each loss its own
+    forward and backward work; no combination was measured, so this is an estimate (shared passes
+    may make it an upper bound)."""
+    base = AUX_FACTORS["none"]
+    return base + sum(AUX_FACTORS.get(name, base + AUX_EXTRA_DEFAULT) - base for name in losses)
+
+
 def member_seconds(job: JobSpec, rates: Rates = TABLE) -> float:
-    """What one member's epochs add to its pack's time."""
-    return job.env_steps * rates.step_seconds(job.env)
+    """What one member's epochs add to its pack's time: its env's rate (the store's or the
+    table's, per env) times its arm's :func:`aux_factor`. A store rate is the mean over the arms
+    it measured, so the factor on top of it assumes a mix like figure 5's (mean factor 1.0)."""
+    return job.env_steps * rates.step_seconds(job.env) * aux_factor(job.config.aux.losses)
 
 
 def pack_seconds(pack: Sequence[JobSpec], rates: Rates = TABLE) -> float:

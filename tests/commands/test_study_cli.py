@@ -71,10 +71,10 @@ def test_plan_against_a_missing_database_says_everything_is_new_and_creates_noth
     assert code == 0, out
     assert "would run 24 of 24 jobs in 8 packs" in out
     # joint-losses packs the 6 arms x 1 seed of an env together (--pack 3: 2 packs of 3 per env),
-    # costliest env first, at the table's rates (no store)
+    # costliest env first (it starts at once), at the table's rates (no store)
     flat = " ".join(out.split())
     assert (
-        "packs (8, claimed costliest first): HumanoidStandup-v5 2 x 3; Humanoid-v5 2 x 3; "
+        "packs (8, in claim order): HumanoidStandup-v5 2 x 3; Humanoid-v5 2 x 3; "
         "Ant-v5 2 x 3; HalfCheetah-v5 2 x 3"
     ) in flat
     table = MEMBER_EPOCH_S["HumanoidStandup-v5"]

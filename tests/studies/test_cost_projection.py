@@ -1,10 +1,63 @@
-"""The projection model of bench/study.py: a pack's run from its measured parts, then the schedule."""
+"""The cost model: a member's arm factor on its env's rate; the projection model of bench/study.py
+(a pack's run from its measured parts, then the schedule)."""
 
 from __future__ import annotations
 
 import pytest
+from study_helpers import REPO_STUDIES
 
-from roboaux_lab.studies.cost import PackTiming, evaluations, schedule
+from roboaux_lab.studies import JobSpec, expand, load_study, with_overrides
+from roboaux_lab.studies.cost import (
+    AUX_FACTORS,
+    PACK_START_S,
+    PackTiming,
+    Rates,
+    evaluations,
+    member_seconds,
+    pack_seconds,
+    schedule,
+)
+
+
+def _jobs(name: str, **overrides: object) -> list[JobSpec]:
+    return expand(with_overrides(load_study(name, REPO_STUDIES), **overrides))  # type: ignore[arg-type]
+
+
+def test_figure_5_s_arms_average_one_so_the_env_table_keeps_its_meaning() -> None:
+    jobs = _jobs("individual-losses")
+    for env in {j.env for j in jobs}:
+        mine = [j for j in jobs if j.env == env]
+        per_arm = {j.arm: member_seconds(j) for j in mine}
+        assert len(per_arm) == len(AUX_FACTORS) == 6
+        mean = sum(member_seconds(j) for j in mine) / len(mine)
+        assert mean == pytest.approx(mine[0].env_steps * Rates({}).step_seconds(env), rel=1e-3)
+
+
+def test_a_no_aux_pack_costs_less_than_a_repeat_pack_of_its_env_and_size() -> None:
+    jobs = _jobs("individual-losses")
+    for env in ("Ant-v5", "HalfCheetah-v5", "Humanoid-v5", "HumanoidStandup-v5"):
+        none, repeat = ([j for j in jobs if j.env == env and j.arm == arm] for arm in ("no aux", "repeat"))
+        assert len(none) == len(repeat) == 3
+        cheap, dear = pack_seconds(none) - PACK_START_S, pack_seconds(repeat) - PACK_START_S
+        assert cheap < 0.9 * dear  # measured 0.58 (HalfCheetah) to 0.74 (HumanoidStandup) of repeat's
+
+
+def test_several_losses_add_their_extras_over_no_aux() -> None:
+    single = {j.arm: member_seconds(j) for j in _jobs("individual-losses", envs=["Humanoid-v5"], seeds=[0])}
+    both = {j.arm: member_seconds(j) for j in _jobs("joint-losses", envs=["Humanoid-v5"], seeds=[0])}
+    assert both["no aux"] == pytest.approx(single["no aux"])
+    extras = sum(single[a] - single["no aux"] for a in ("tc", "prop", "caus", "repeat"))
+    assert both["all"] == pytest.approx(single["no aux"] + extras)
+
+
+def test_the_arm_factor_applies_on_top_of_a_store_rate() -> None:
+    none, repeat = (
+        j for j in _jobs("individual-losses", envs=["Ant-v5"], seeds=[0]) if j.arm in ("no aux", "repeat")
+    )
+    store = Rates({"Ant-v5": 1e-3})
+    assert member_seconds(none, store) == pytest.approx(none.env_steps * 1e-3 * AUX_FACTORS["none"])
+    ratio = member_seconds(repeat, store) / member_seconds(none, store)
+    assert ratio == pytest.approx(member_seconds(repeat) / member_seconds(none))
 
 
 def _trainer_rule(epochs: int, every: int) -> int:
