@@ -1,6 +1,9 @@
 """bench/study.py's numbers: the probes' results turned into per-pack times, projections, the floor.
 
-Torch-free; the printing is in bench/study_report.py.
+A packing's projection ("seconds") schedules its measured packs in its claim order: for the
+runner's packs, ``studies.packs.plan_packs``' order (balanced over the workers at the estimated
+costs). "seconds_costliest_first" schedules the same measured packs longest first (LPT), the
+reference that order is meant to beat. Torch-free; the printing is in bench/study_report.py.
 """
 
 from __future__ import annotations
@@ -135,8 +138,8 @@ def summarise(
             "packs": rows,
             "errors": sorted(set(failed)),
             "busy_s": sum(durations),
-            "seconds": schedule(durations, a.workers) if ok else None,
-            # the same packs claimed costliest first (what the runner's plan does to its own)
+            "seconds": schedule(durations, a.workers) if ok else None,  # in claim order
+            # the same measured packs longest first: LPT, the reference for the claim order
             "seconds_costliest_first": schedule(sorted(durations, reverse=True), a.workers) if ok else None,
             "seconds_cpu": schedule(cpu_durations, a.workers) if ok else None,
         }
