@@ -12,12 +12,13 @@ the order decides which worker trains what and how long one sits idle at the end
 (env-major) a study ends on its costliest env (HumanoidStandup), one worker training a big pack
 for hours alone. Longest first (LPT list scheduling, within 4/3 of the best split) ends on the
 small packs instead, but with a handful of similar packs it still leaves a tail: bench/study.py's
-11 measured packs of individual-losses end at 10.9 h costliest first, against a best 2-worker split
-of 10.49 / 10.37 h. :func:`balanced_order` starts from LPT, improves its split of the packs into
+11 measured packs of individual-losses (2026-12-15) end at 10.90 h longest first, against 10.43 h
+for half their sum. :func:`balanced_order` starts from LPT, improves its split of the packs into
 one bin per worker (Karmarkar-Karp and pair swaps), then lists each bin longest first, interleaved
 by start time, which greedy claiming turns back into that split; it keeps whichever order
-simulates shorter, LPT on ties. The study's stored order stays the report order; only the claim
-order differs.
+simulates shorter, LPT on ties. On those 11 durations it ends at 10.45 h; the plan's order (made
+from estimated costs) ends at 10.55 h over the measured ones, the old costliest-first plan at
+10.95 h. The study's stored order stays the report order; only the claim order differs.
 """
 
 from __future__ import annotations
