@@ -148,8 +148,9 @@ def _finish(path: ManualPath, values: Tensor, g_owner: Tensor | None, record: bo
 
 def _inputs(b: TrainBatch, names: list[str]) -> Tensor:
     """The normalised observations of ``names`` side by side on the batch axis."""
-    if b.obs_all is not None and b.obs_all.shape[1] == len(names) * b.obs0.shape[1]:
-        return b.obs_all  # the batch was drawn as exactly these, in this order
+    rows, order = b.obs0.shape[1], ["z0", "z1", "zk", "zk1"]  # obs_all's blocks, in this order
+    if b.obs_all is not None and names == order[: len(names)] and b.obs_all.shape[1] >= len(names) * rows:
+        return b.obs_all[:, : len(names) * rows]  # a prefix of the drawn blocks (a view, no copy)
     obs = {"z0": b.obs0, "z1": b.obs1, "zk": b.obsk, "zk1": b.obsk1}
     parts = [t for t in (obs[z] for z in names) if t is not None]
     return torch.cat(parts, 1) if len(parts) > 1 else parts[0]
