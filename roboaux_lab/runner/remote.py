@@ -8,7 +8,8 @@ checkpoint). Each loop:
 1. reap: settle running attempts whose lease expired (heartbeat older than ``stale_s`` on the
    database's clock), and those of this host whose process is gone;
 2. pick a study with runnable jobs (``--study``, else the oldest that has some) and size its packs
-   from the study's jobs (:func:`roboaux_lab.runner.memory.pack_sizes`, claimed costliest first);
+   from the study's jobs (:func:`roboaux_lab.runner.memory.pack_sizes`; claimed in the plan's
+   balanced order, :func:`roboaux_lab.studies.packs.plan_packs`);
 3. train one pack in a spawned child process (:func:`roboaux_lab.runner.worker.worker_main`, the
    same code the local pool runs): it claims the pack under its own pid, heartbeats, trains and
    exits, so a segfault or an out-of-memory kill costs that pack's epoch, not the worker; the
