@@ -110,7 +110,15 @@ class PackAgent:
             return describe(self.main_path, None, self.reasons, None)
         own_diag = g.path is not g.autograd and self.cfg.loop.diag_every_epoch
         diag = g.autograd if own_diag else None  # the diagnostics step's aux part (see update)
-        return describe(self.main_path, g.path, {**self.reasons, **g.reasons}, diag)
+        return describe(self.main_path, g.path, {**self.reasons, **g.reasons}, diag) + self._shared_with(g)
+
+    def _shared_with(self, g: AuxGroup) -> str:
+        """The other arms whose aux step runs in g's representation pass (none alone): the bits
+        are each member's alone, so only the job log and the speed show it."""
+        i = self.groups.index(g)
+        idx = next(idx for idx, _ in self.passes if i in idx)
+        others = ["+".join(self.groups[j].cfg.aux.losses) for j in idx if j != i]
+        return f"; aux pass shared with {', '.join(others)}" if others else ""
 
     def _summary(self) -> str:
         seen = dict.fromkeys(self.gradients_of(a) for a, _ in self.arms)

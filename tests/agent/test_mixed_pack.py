@@ -180,6 +180,17 @@ def test_the_job_log_describes_each_member(monkeypatch: pytest.MonkeyPatch) -> N
     assert alone[0].endswith("no separate aux step") and "predict has no closed form" in alone[2]
 
 
+def test_the_job_log_names_the_arms_an_aux_pass_is_shared_with() -> None:
+    # tc and caus read the same owners and 2 blocks each: one pass; prop reads 4 blocks: its own
+    cfgs = [tiny(seed=0, aux__losses=[name]) for name in ("tc", "caus", "prop")]
+    ag = pack_of(cfgs)
+    alone = [pack_of([c]).gradients for c in cfgs]
+    lines = [ag.gradients_of(s) for s in range(3)]
+    shared = ["; aux pass shared with caus", "; aux pass shared with tc", ""]
+    assert lines == [a + suffix for a, suffix in zip(alone, shared, strict=True)]
+    assert not any("shared" in a for a in alone)
+
+
 def test_what_a_pack_refuses() -> None:
     with pytest.raises(ValueError, match="contiguous"):
         pack_of([tiny(seed=0), tiny(seed=1, aux__losses=["caus"]), tiny(seed=2)])
