@@ -43,6 +43,13 @@ divided by their mean, then averaged over the four envs, so figure 5's six arms 
 factors 2%, one rate per env 9%)."""
 AUX_EXTRA_DEFAULT = sum(AUX_FACTORS.values()) / len(AUX_FACTORS) - AUX_FACTORS["none"]
 """The extra over no aux of a loss the table lacks: the mean of the five."""
+AUX_EXTRA_LOSS = 0.031
+"""What each loss beyond an arm's dearest adds (its closed form in the shared aux step). From
+bench/study.py joint-losses (2026-12-15 21:23, seed-only packs of 3): "all" (tc, prop, caus,
+repeat) costs 1.73 x no aux on average (Ant 1.70, HalfCheetah 2.07, Humanoid 1.63,
+HumanoidStandup 1.50), i.e. a factor of 1.24 = 0.716 + 0.425 (prop's extra) + 3 x 0.031. The sum
+of the four extras would give 2.12 and made the balanced claim order end 0.3 h later than longest
+first there (3.7 h against 3.4 h, the packs measured in one run)."""
 
 
 def table_step_seconds(env: str) -> float:
@@ -78,12 +85,15 @@ def store_step_seconds(wall_s: float, packs: int, member_steps: int) -> float:
 
 
 def aux_factor(losses: Sequence[str]) -> float:
-    """A member's cost relative to its env's rate (:data:`AUX_FACTORS`): no aux's factor plus each
-    loss's extra over it. Several losses (joint-losses' "all") add their extras, each loss its own
-    forward and backward work; no combination was measured, so this is an estimate (shared passes
-    may make it an upper bound)."""
+    """A member's cost relative to its env's rate (:data:`AUX_FACTORS`): no aux's factor plus the
+    largest extra of its losses over it, plus :data:`AUX_EXTRA_LOSS` for each further loss. One arm's
+    losses share one aux step (one representation pass over the blocks they read), so a
+    combination costs about its dearest loss, not the sum of its losses."""
     base = AUX_FACTORS["none"]
-    return base + sum(AUX_FACTORS.get(name, base + AUX_EXTRA_DEFAULT) - base for name in losses)
+    if not losses:
+        return base
+    extras = [AUX_FACTORS.get(name, base + AUX_EXTRA_DEFAULT) - base for name in losses]
+    return base + max(extras) + AUX_EXTRA_LOSS * (len(extras) - 1)
 
 
 def member_seconds(job: JobSpec, rates: Rates = TABLE) -> float:

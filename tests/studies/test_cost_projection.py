@@ -8,6 +8,7 @@ from study_helpers import REPO_STUDIES
 
 from roboaux_lab.studies import JobSpec, expand, load_study, with_overrides
 from roboaux_lab.studies.cost import (
+    AUX_EXTRA_LOSS,
     AUX_FACTORS,
     PACK_START_S,
     PackTiming,
@@ -42,12 +43,14 @@ def test_a_no_aux_pack_costs_less_than_a_repeat_pack_of_its_env_and_size() -> No
         assert cheap < 0.9 * dear  # measured 0.58 (HalfCheetah) to 0.74 (HumanoidStandup) of repeat's
 
 
-def test_several_losses_add_their_extras_over_no_aux() -> None:
+def test_several_losses_cost_their_dearest_plus_a_little_per_further_loss() -> None:
     single = {j.arm: member_seconds(j) for j in _jobs("individual-losses", envs=["Humanoid-v5"], seeds=[0])}
     both = {j.arm: member_seconds(j) for j in _jobs("joint-losses", envs=["Humanoid-v5"], seeds=[0])}
     assert both["no aux"] == pytest.approx(single["no aux"])
-    extras = sum(single[a] - single["no aux"] for a in ("tc", "prop", "caus", "repeat"))
-    assert both["all"] == pytest.approx(single["no aux"] + extras)
+    extras = [single[a] - single["no aux"] for a in ("tc", "prop", "caus", "repeat")]
+    per_loss = AUX_EXTRA_LOSS * single["no aux"] / AUX_FACTORS["none"]  # the factor in seconds
+    assert both["all"] == pytest.approx(single["no aux"] + max(extras) + 3 * per_loss)
+    assert max(single.values()) < both["all"] < single["no aux"] + sum(extras)
 
 
 def test_the_arm_factor_applies_on_top_of_a_store_rate() -> None:
