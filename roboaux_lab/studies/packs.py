@@ -30,6 +30,11 @@ from collections.abc import Mapping, Sequence
 from roboaux_lab.studies.cost import pack_seconds, schedule
 from roboaux_lab.studies.expand import JobSpec
 
+MODEL_ERROR = 0.03
+"""The cost model's error on measured packs (rms, :data:`~roboaux_lab.studies.cost.AUX_FACTORS`):
+the plan takes the balanced order only where it is estimated this much shorter than longest
+first, since on packs the model misjudges a balanced split can end later (joint-losses with the
+old sum-of-extras factors: 3.7 h against 3.4 h)."""
 Bins = list[list[int]]
 """Indices of durations, one list per worker."""
 
@@ -63,7 +68,8 @@ def plan_packs(jobs: Sequence[JobSpec], sizes: Mapping[str, int], workers: int =
     lpt = _short_last(sorted(range(len(packs)), key=lambda i: (-costs[i], i)), keys, short)
     mine = _short_last(balanced_order(costs, workers), keys, short)
     span = {name: schedule([costs[i] for i in o], workers) for name, o in (("lpt", lpt), ("mine", mine))}
-    return [packs[i] for i in (mine if span["mine"] < span["lpt"] else lpt)]
+    better = span["mine"] < span["lpt"] * (1 - MODEL_ERROR)  # a gain the cost model can tell
+    return [packs[i] for i in (mine if better else lpt)]
 
 
 def _short_last(order: list[int], keys: Sequence[str], short: set[int]) -> list[int]:

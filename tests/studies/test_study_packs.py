@@ -10,6 +10,7 @@ import pytest
 from study_helpers import REPO_STUDIES
 
 from roboaux_lab.studies import JobSpec, estimate, expand, load_study, with_overrides
+from roboaux_lab.studies import packs as packs_module
 from roboaux_lab.studies.cost import PACK_START_S, Rates, member_seconds, pack_seconds, schedule
 from roboaux_lab.studies.packs import balanced_order, claim_order, key_packs, plan_packs
 
@@ -66,6 +67,19 @@ def test_the_order_is_never_later_than_costliest_first_and_a_missing_key_packs_o
     assert all(len(p) == 1 for p in plan_packs(jobs, {}))
     with pytest.raises(ValueError, match="pack size"):
         plan_packs(jobs, {jobs[0].pack_key: 0})
+
+
+def test_the_plan_keeps_longest_first_unless_balancing_gains_more_than_the_models_error(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    jobs = _jobs()
+    sizes = {j.pack_key: {"Ant-v5": 9, "HalfCheetah-v5": 18}.get(j.env, 5) for j in jobs}
+    costs = [pack_seconds(p) for p in plan_packs(jobs, sizes)]
+    balanced = schedule(costs, 2)
+    assert balanced < (1 - packs_module.MODEL_ERROR) * _lpt(costs, 2)  # balancing gains: taken
+    monkeypatch.setattr(packs_module, "MODEL_ERROR", 0.5)  # no gain is that large: longest first
+    costs = [pack_seconds(p) for p in plan_packs(jobs, sizes)]
+    assert costs == sorted(costs, reverse=True) and schedule(costs, 2) > balanced
 
 
 def test_a_short_pack_comes_last_of_its_key_even_when_it_costs_more() -> None:
