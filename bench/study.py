@@ -163,7 +163,9 @@ def build_tasks(
     if a.phases:
         first = packings[next(iter(packings))]
         for e in envs[: 1 if a.quick else None]:
-            p = next(p for p in first if p[0].env == e)
+            # the env's first pack in study order, not claim order: the profile stays the same
+            # pack when the claim order changes, so runs compare
+            p = min((p for p in first if p[0].env == e), key=lambda p: min(j.position for j in p))
             cfgs = [j.config.canonical_json() for j in p]
             # phases.py runs 1 untimed epoch, then the timed ones; its evaluation at full episodes
             timed = {"epochs": a.epochs - 1, "cycles": a.cycles, "configs": cfgs, "env": e}
