@@ -97,13 +97,18 @@ def sizes_for(jobs: list[Any], workers: int, pack: int | None) -> dict[str, int]
 
 
 def store_rates(url: str, jobs: list[Any]) -> Any:
-    """Per-env rates measured in the store from these jobs' trained epochs; the table elsewhere."""
+    """Per-env rates measured in the store from these jobs' trained epochs; the table elsewhere.
+    Each measured member's steps count at its arm's factor, so the rate is the factor-1 member's
+    that member_seconds scales (a store of no-aux runs alone does not make aux arms look cheap)."""
     from roboaux_lab.db import RunStore, StoreError
-    from roboaux_lab.studies.cost import Rates, store_step_seconds
+    from roboaux_lab.studies.cost import Rates, aux_factor, store_step_seconds
+
+    def weight(cfg: dict[str, Any]) -> float:
+        return aux_factor(cfg["aux"]["losses"])
 
     try:
         with RunStore(url) as store:
-            measured = store.member_rates([j.hash for j in jobs])
+            measured = store.member_rates([j.hash for j in jobs], weight)
     except StoreError:  # no database yet: nothing measured
         measured = {}
-    return Rates({env: store_step_seconds(r.seconds, r.packs, r.member_steps) for env, r in measured.items()})
+    return Rates({e: store_step_seconds(r.seconds, r.packs, r.weighted_steps) for e, r in measured.items()})

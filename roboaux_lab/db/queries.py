@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from sqlalchemy import Select, and_, case, func, select
 from sqlalchemy.orm import Session
@@ -204,6 +205,9 @@ class MemberRate:
     member_steps: int
     """Training env steps of those member-epochs."""
     packs: int
+    weighted_steps: float = 0.0
+    """``member_steps`` with each member's weighted by the caller's ``weight`` of its config (what
+    a member of that config costs relative to others: studies/cost.py's arm factors)."""
 
     @property
     def step_seconds(self) -> float:
@@ -215,8 +219,12 @@ PACK_WINDOW_S = 60.0
 """Attempts of one worker pid claimed within this of each other are one pack (a reused pid is not)."""
 
 
-def member_rates(s: Session, hashes: Iterable[str]) -> dict[str, MemberRate]:
-    """Per env, the wall time of the packs that trained ``hashes`` and the member-epochs they trained.
+def member_rates(
+    s: Session, hashes: Iterable[str], weight: Callable[[dict[str, Any]], float] | None = None
+) -> dict[str, MemberRate]:
+    """Per env, the wall time of the packs that trained ``hashes`` and the member-epochs they trained
+    (``weight``: each member's relative cost from its config dict, for ``weighted_steps``; 1.0 each
+    when None).
 
     A pack is the attempts one worker process claimed at once (same host and pid); its wall time
     runs from the claim to the last attempt's end (or last heartbeat, while running), so it holds
@@ -242,7 +250,9 @@ def member_rates(s: Session, hashes: Iterable[str]) -> dict[str, MemberRate]:
         .where(Attempt.job_hash.in_(list(hashes)), Attempt.started_at.is_not(None))
         .order_by(Attempt.host, Attempt.pid, Attempt.started_at)
     ).all()
-    packs: dict[tuple[str | None, int | None, dt.datetime], list[tuple[dt.datetime, int, int, str]]] = {}
+    # (host, pid, first claim) -> each member's (end, epochs, steps, env, weighted steps)
+    packs: dict[tuple[str | None, int | None, dt.datetime], list[tuple[dt.datetime, int, int, str, float]]]
+    packs = {}
     first: dict[tuple[str | None, int | None], dt.datetime] = {}
     for host, pid, start, end, resumed, last_epoch_, env, config_json in rows:
         epochs = last_epoch_ - (resumed or 0)
@@ -251,9 +261,11 @@ def member_rates(s: Session, hashes: Iterable[str]) -> dict[str, MemberRate]:
         lead = first.get((host, pid))
         if lead is None or (start - lead).total_seconds() > PACK_WINDOW_S:
             lead = first[(host, pid)] = start
-        loop = json.loads(config_json)["loop"]
+        cfg = json.loads(config_json)
+        loop = cfg["loop"]
         steps = epochs * loop["cycles"] * loop["rollout_steps"]
-        packs.setdefault((host, pid, lead), []).append((end, epochs, steps, env))
+        w = 1.0 if weight is None else weight(cfg)
+        packs.setdefault((host, pid, lead), []).append((end, epochs, steps, env, w * steps))
     out: dict[str, MemberRate] = {}
     for (_, _, start), members in packs.items():
         env = members[0][3]
@@ -265,5 +277,6 @@ def member_rates(s: Session, hashes: Iterable[str]) -> dict[str, MemberRate]:
             old.member_epochs + sum(m[1] for m in members),
             old.member_steps + sum(m[2] for m in members),
             old.packs + 1,
+            old.weighted_steps + sum(m[4] for m in members),
         )
     return out

@@ -7,7 +7,7 @@ write lock a running study needs.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -103,10 +103,13 @@ class StoreReads:
 
         return self._tx(fn, readonly=True)
 
-    def member_rates(self, job_hashes: Sequence[str]) -> dict[str, q.MemberRate]:
-        """Per env, the packs that trained these jobs: wall time, member-epochs and env steps
-        (:func:`roboaux_lab.db.queries.member_rates`); envs without a trained epoch are absent."""
-        return self._tx(lambda s: q.member_rates(s, job_hashes), readonly=True)
+    def member_rates(
+        self, job_hashes: Sequence[str], weight: Callable[[dict[str, Any]], float] | None = None
+    ) -> dict[str, q.MemberRate]:
+        """Per env, the packs that trained these jobs: wall time, member-epochs and env steps, those
+        also weighted by ``weight`` of each member's config (:func:`roboaux_lab.db.queries.
+        member_rates`); envs without a trained epoch are absent."""
+        return self._tx(lambda s: q.member_rates(s, job_hashes, weight), readonly=True)
 
     def job_states(self, study: str) -> dict[str, str]:
         """{job hash: state of its latest attempt, or "pending"}, in the study's job order."""

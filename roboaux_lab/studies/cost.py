@@ -78,9 +78,10 @@ class Rates:
 TABLE = Rates({})
 
 
-def store_step_seconds(wall_s: float, packs: int, member_steps: int) -> float:
+def store_step_seconds(wall_s: float, packs: int, member_steps: float) -> float:
     """Seconds per member env step from packs measured in a store: their wall time less the start
-    :func:`pack_seconds` charges each pack anyway (at least a tenth of the wall stays)."""
+    :func:`pack_seconds` charges each pack anyway (at least a tenth of the wall stays), over their
+    member steps (weighted by :func:`aux_factor`: then a factor-1 member's)."""
     return max(wall_s - packs * PACK_START_S, 0.1 * wall_s) / max(member_steps, 1)
 
 
@@ -98,8 +99,9 @@ def aux_factor(losses: Sequence[str]) -> float:
 
 def member_seconds(job: JobSpec, rates: Rates = TABLE) -> float:
     """What one member's epochs add to its pack's time: its env's rate (the store's or the
-    table's, per env) times its arm's :func:`aux_factor`. A store rate is the mean over the arms
-    it measured, so the factor on top of it assumes a mix like figure 5's (mean factor 1.0)."""
+    table's, per env) times its arm's :func:`aux_factor`. Both rates are a factor-1 member's: the
+    table's is figure 5's mix (mean factor 1.0), the store's weights each measured member's steps
+    by its factor (``study show``'s store_rates)."""
     return job.env_steps * rates.step_seconds(job.env) * aux_factor(job.config.aux.losses)
 
 

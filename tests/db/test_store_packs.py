@@ -105,6 +105,12 @@ def test_member_rates_divide_each_packs_wall_time_by_its_member_epochs(db_url: s
     assert (hc.packs, hc.member_epochs, hc.member_steps) == (1, 7, 7 * steps)
     assert hc.seconds == pytest.approx(70.0) and hc.step_seconds == pytest.approx(10.0 / steps)
     assert rates["Ant-v5"].seconds == pytest.approx(9.0) and rates["Ant-v5"].member_epochs == 1
+    assert hc.weighted_steps == hc.member_steps  # no weight: each member counts 1
+    # a weight per member config scales its steps (studies/cost.py's arm factors, in study show)
+    weighted = store.member_rates(hashes, lambda cfg: 1.0 + len(cfg["aux"]["losses"]))["HalfCheetah-v5"]
+    want = sum((1.0 + len(c.aux.losses)) * n * steps for c, n in zip(cheetah, (3, 3, 1), strict=True))
+    assert len({len(c.aux.losses) for c in cheetah}) > 1 and weighted.weighted_steps == pytest.approx(want)
+    assert (weighted.seconds, weighted.member_steps) == (hc.seconds, hc.member_steps)
     assert store.member_rates(hashes[:0]) == {}
     store.close()
 

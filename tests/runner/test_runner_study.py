@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from runner_helpers import assert_same_curve, cli_process, reference_curve
@@ -125,11 +126,18 @@ def test_two_study_runs_on_one_database_never_run_a_job_twice(tmp_path: Path) ->
 
 
 def test_show_costs_the_study_at_the_rates_its_store_measured(ran: Ran) -> None:
-    from roboaux_lab.studies.cost import FULL_EPOCH_STEPS, store_step_seconds
+    from roboaux_lab.studies.cost import FULL_EPOCH_STEPS, aux_factor, store_step_seconds
 
-    measured = ran.store.member_rates([j.hash for j in ran.jobs(ran.a)])["Pendulum-v1"]
+    def weight(cfg: dict[str, Any]) -> float:
+        return aux_factor(cfg["aux"]["losses"])
+
+    measured = ran.store.member_rates([j.hash for j in ran.jobs(ran.a)], weight)["Pendulum-v1"]
     assert measured.packs >= 1 and measured.member_epochs == 4 * 2  # 4 jobs x 2 epochs
-    rate = store_step_seconds(measured.seconds, measured.packs, measured.member_steps) * FULL_EPOCH_STEPS
+    # each member's steps at its arm's factor: a factor-1 member's rate
+    factors = sorted(aux_factor(j.config.aux.losses) for j in ran.jobs(ran.a))
+    steps_each = measured.member_steps / 4
+    assert measured.weighted_steps == pytest.approx(steps_each * sum(factors))
+    rate = store_step_seconds(measured.seconds, measured.packs, measured.weighted_steps) * FULL_EPOCH_STEPS
     out = " ".join(_invoke("show", str(ran.a), "--db", ran.url).split())
     assert f"Pendulum-v1 {rate:.2f} (store)" in out
     fresh = " ".join(_invoke("show", str(ran.a), "--db", str(ran.folder / "none.sqlite")).split())
