@@ -1,11 +1,13 @@
 """What a study's updates cost, and how much of it is fp32 products: the floor our code stands on.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/floor.py [STUDY] [--pack 3] [--updates 40] [--json PATH]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/floor.py [STUDY] [--pack 3 | --runner-packs] [--updates 40]
+        [--json PATH]
 
 For every distinct arm of the study (env x aux config, up to seeds), a pack of ``--pack`` of its
-seeds runs ``PackAgent.update`` on a synthetic batch (batch 64, pairs drawn, the study's full
+seeds (or, with ``--runner-packs``, every distinct pack the runner forms on 2 workers, mixed
+across arms) runs ``PackAgent.update`` on a synthetic batch (batch 64, pairs drawn, the study's full
 config, glibc's heap kept as in bench/heap.py), one thread, CPU clock: 20 untimed updates, then
-``--updates`` timed, then as many under torch's profiler. Printed per arm, in ms per member-update:
+``--updates`` timed, then as many under torch's profiler. Printed per pack, in ms per member-update:
 the whole update, the self time of the dense products (aten bmm, baddbmm, mm, addmm) and of
 Adam plus the target networks' soft update (aten _fused_adam_, lerp_), and the rest (every other
 op, the C kernels, Python). Then each part summed over the study's updates (epochs x cycles x
@@ -39,30 +41,56 @@ ADAM = {"aten::_fused_adam_", "aten::lerp_"}
 WORKERS = 2
 
 
-def arms(study: str) -> list[tuple[str, str, list[Any], int]]:
-    """(env, arm label, the arm's job configs, updates per job) for each distinct arm, study order."""
+def arms(study: str, pack: int) -> list[tuple[str, str, list[Any], int]]:
+    """(env, label, the measured pack's member configs, member-updates of the study it stands
+    for) for each distinct arm, study order: a pack of ``pack`` of the arm's seeds (0, 1, ...)."""
+    from roboaux_lab.config import apply_overrides
     from roboaux_lab.studies import expand, load_study
 
     out: dict[str, tuple[str, str, list[Any], int]] = {}
     for j in expand(load_study(study)):
         key = j.config.without_seed().config_hash()
-        lp = j.config.loop
-        updates = (lp.epochs * lp.cycles - lp.warmup_cycles) * lp.train_steps
-        out.setdefault(key, (j.env, j.arm, [], updates))[2].append(j.config)
+        env, label, members, n = out.get(key, (j.env, j.arm, [apply_overrides(j.config, {"seed": i})
+                                                               for i in range(pack)], 0))  # fmt: skip
+        out[key] = (env, label, members, n + updates_of(j.config))
     return list(out.values())
 
 
-def measure(cfgs: list[Any], pack: int, updates: int) -> dict[str, float]:
-    """ms per member-update: whole, products, Adam + soft update (one pack of ``pack`` seeds)."""
+def runner_packs(study: str) -> list[tuple[str, str, list[Any], int]]:
+    """The same for the packs the runner forms on 2 workers (studies.packs.plan_packs with
+    runner/memory.py's sizes, mixed across arms), each distinct composition measured once."""
+    from collections import Counter
+
+    from roboaux_lab.runner import memory
+    from roboaux_lab.studies import expand, load_study
+    from roboaux_lab.studies.packs import plan_packs
+
+    jobs = expand(load_study(study))
+    out: dict[tuple[str, ...], tuple[str, str, list[Any], int]] = {}
+    for p in plan_packs(jobs, memory.pack_sizes(jobs, WORKERS), WORKERS):
+        key = tuple(sorted(j.config.without_seed().config_hash() for j in p))
+        label = ", ".join(f"{arm} x{n}" for arm, n in Counter(j.arm for j in p).items())
+        env, _, members, n = out.get(key, (p[0].env, label, [j.config for j in p], 0))
+        out[key] = (env, label, members, n + sum(updates_of(j.config) for j in p))
+    return list(out.values())
+
+
+def updates_of(cfg: Any) -> int:
+    """A job's train steps: every cycle but the warm-up's."""
+    lp = cfg.loop
+    return (lp.epochs * lp.cycles - lp.warmup_cycles) * lp.train_steps
+
+
+def measure(members: list[Any], updates: int) -> dict[str, float]:
+    """ms per member-update of one pack of ``members``: whole, products, Adam + soft update."""
     import torch
     from torch.profiler import ProfilerActivity, profile
 
     from roboaux_lab.agent.ddpg import PackAgent, TrainBatch
     from roboaux_lab.agent.envs import env_dims, make_env
-    from roboaux_lab.config import apply_overrides
 
-    members = [apply_overrides(cfgs[0], {"seed": i}) for i in range(pack)]  # the arm, seeds 0..pack-1
-    env = make_env(cfgs[0].env.id)
+    pack = len(members)
+    env = make_env(members[0].env.id)
     obs, act = env_dims(env)
     env.close()
     agent = PackAgent(members, obs, act, [torch.Generator().manual_seed(i) for i in range(pack)])
@@ -99,6 +127,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study", nargs="?", default="individual-losses")
     ap.add_argument("--pack", type=int, default=3, help="members per measured pack (seeds of one arm)")
+    ap.add_argument("--runner-packs", action="store_true", help="measure the runner's mixed packs instead")
     ap.add_argument("--updates", type=int, default=40, help="timed updates per arm (and as many profiled)")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
@@ -107,26 +136,33 @@ def main() -> None:
     torch.set_num_threads(1)
     keep_heap()
     rows, hours = [], {"whole": 0.0, "gemm": 0.0, "adam": 0.0}
-    print(f"bench/floor.py {a.study}: pack of {a.pack}, {a.updates} updates timed, CPU clock, 1 thread")
-    head = f"{'env':20s} {'arm':24s} {'update':>8s} {'products':>9s} {'adam':>7s} {'rest':>7s}"
+    what = "the runner's packs" if a.runner_packs else f"each arm in a pack of {a.pack}"
+    print(f"bench/floor.py {a.study}: {what}, {a.updates} updates timed, CPU clock, 1 thread")
+    head = f"{'env':20s} {'pack':40s} {'update':>8s} {'products':>9s} {'adam':>7s} {'rest':>7s}"
     print(head + "  ms/member-update")
-    for env, label, cfgs, updates in arms(a.study):
-        m = measure(cfgs, a.pack, a.updates)
+    for env, label, members, member_updates in (
+        runner_packs(a.study) if a.runner_packs else arms(a.study, a.pack)
+    ):
+        m = measure(members, a.updates)
         rest = m["whole_ms"] - m["gemm_ms"] - m["adam_ms"]
         cells = f"{m['whole_ms']:8.3f} {m['gemm_ms']:9.3f} {m['adam_ms']:7.3f} {rest:7.3f}"
-        print(f"{env:20s} {label[:24]:24s} {cells}", flush=True)
-        jobs_updates = len(cfgs) * updates
+        print(f"{env:20s} {label[:40]:40s} {cells}", flush=True)
         for k in hours:
-            hours[k] += m[f"{k}_ms"] * 1e-3 * jobs_updates / 3600
-        rows.append({"env": env, "arm": label, "jobs": len(cfgs), "updates_per_job": updates, **m})
+            hours[k] += m[f"{k}_ms"] * 1e-3 * member_updates / 3600
+        rows.append({"env": env, "pack": label, "member_updates": member_updates, **m})
     hours["rest"] = hours["whole"] - hours["gemm"] - hours["adam"]
-    jobs = sum(r["jobs"] for r in rows)
-    print(f"\nthe study's updates ({jobs} jobs), core-hours / hours over {WORKERS} workers:")
+    print(f"\nthe study's updates, core-hours / hours over {WORKERS} workers:")
     for k, label in (("whole", "whole updates"), ("gemm", "fp32 products"), ("adam", "Adam + soft update"),
                      ("rest", "everything else")):  # fmt: skip
         print(f"  {label:20s} {hours[k]:6.2f} / {hours[k] / WORKERS:5.2f} h")
     if a.json:
-        out = {"study": a.study, "pack": a.pack, "arms": rows, "core_hours": hours}
+        out = {
+            "study": a.study,
+            "runner_packs": a.runner_packs,
+            "pack": a.pack,
+            "rows": rows,
+            "core_hours": hours,
+        }
         a.json.write_text(json.dumps(out, indent=1))
 
 
