@@ -115,7 +115,7 @@ class PackAgent:
     def _shared_with(self, g: AuxGroup) -> str:
         """The other arms whose aux step runs in g's representation pass (none alone): the bits
         are each member's alone, so only the job log and the speed show it."""
-        i = self.groups.index(g)
+        i = next(k for k, x in enumerate(self.groups) if x is g)  # by identity: no field compares
         idx = next(idx for idx, _ in self.passes if i in idx)
         others = ["+".join(self.groups[j].cfg.aux.losses) for j in idx if j != i]
         return f"; aux pass shared with {', '.join(others)}" if others else ""
