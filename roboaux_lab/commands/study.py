@@ -113,7 +113,7 @@ def plan(
     """Dry run: per cell, the jobs new / done / running / failed, and what `study run` would run."""
     from roboaux_lab.commands import study_output
     from roboaux_lab.db import RunStore
-    from roboaux_lab.runner.jobs import job_views
+    from roboaux_lab.runner.jobs import job_views, stored_epochs
     from roboaux_lab.studies import estimate, expand
     from roboaux_lab.studies.packs import plan_packs
 
@@ -121,6 +121,7 @@ def plan(
     jobs, url = expand(spec), store_url(db)
     store = RunStore(url)
     views = job_views(store, jobs)
+    done = stored_epochs(store, views)  # partly trained jobs cost what they have left
     sizes = sizes_for(jobs, workers, pack)
     todo = [v.job for v in views if v.runnable(retries)]
     console = Console()
@@ -132,7 +133,11 @@ def plan(
             "the old version stay in the store under this study"
         )
     console.print(study_output.plan_table(views, retries, [a.label for a in spec.arms]))
-    cost = estimate(plan_packs(todo, sizes, workers), workers, store_rates(url, jobs)) if todo else None
+    cost = (
+        estimate(plan_packs(todo, sizes, workers, done), workers, store_rates(url, jobs), done)
+        if todo
+        else None
+    )
     console.print(study_output.plan_summary(views, retries, cost))
 
 

@@ -84,6 +84,19 @@ def job_views(store: RunStore | None, jobs: Sequence[JobSpec]) -> list[JobView]:
         return [JobView(j, "pending", ()) for j in jobs]
 
 
+def stored_epochs(store: RunStore | None, views: Sequence[JobView]) -> dict[str, int]:
+    """Epochs each job's latest attempt holds, by job hash (its whole curve so far: a resumed
+    attempt copies its predecessor's forward); jobs without a stored epoch are absent. The plans
+    cost a resumed study by what is left (:func:`roboaux_lab.studies.cost.remaining_steps`)."""
+    out: dict[str, int] = {}
+    for v in views:
+        att = v.latest
+        epoch = store.last_epoch(att.id) if store is not None and att is not None else None
+        if epoch:
+            out[v.job.hash] = epoch
+    return out
+
+
 def counts(views: Sequence[JobView]) -> dict[str, int]:
     out: dict[str, int] = {}
     for v in views:

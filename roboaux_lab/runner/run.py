@@ -17,7 +17,7 @@ from types import FrameType
 
 from roboaux_lab.db import RunStore, check_url, init_db
 from roboaux_lab.runner.errors import RunnerError
-from roboaux_lab.runner.jobs import JobView, job_views
+from roboaux_lab.runner.jobs import JobView, job_views, stored_epochs
 from roboaux_lab.runner.memory import env_dims, pack_sizes
 from roboaux_lab.runner.options import NoEvents, RunEvents, RunOptions
 from roboaux_lab.runner.pool import Coordinator
@@ -93,7 +93,8 @@ def run_study(
     try:
         jobs = prepare_study(store, spec)
         sizes = pack_sizes(jobs, options.workers, options.pack)
-        order = claim_order(plan_packs(jobs, sizes, options.workers))  # balanced over them: studies/packs.py
+        done = stored_epochs(store, job_views(store, jobs))  # a resumed study: what each job has left
+        order = claim_order(plan_packs(jobs, sizes, options.workers, done))  # balanced: studies/packs.py
         coordinator = Coordinator(store, spec.store_name, jobs, sizes, order, options, events or NoEvents())
         with _sigterm_as_interrupt():
             coordinator.run()

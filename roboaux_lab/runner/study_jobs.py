@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 from roboaux_lab.config import from_dict
 from roboaux_lab.db import RunStore
+from roboaux_lab.runner.jobs import job_views, stored_epochs
 from roboaux_lab.runner.memory import pack_sizes, total_ram
 from roboaux_lab.studies.expand import JobSpec
 from roboaux_lab.studies.packs import claim_order, plan_packs
@@ -65,4 +66,5 @@ def study_plan(
     jobs = stored_jobs(store, study)
     ram = total_ram() * max(workers, 1) / max(host_workers or workers, 1)  # memory per host worker
     sizes = pack_sizes(jobs, workers, pack, ram_bytes=int(ram))
-    return StudyPlan(study, tuple(jobs), sizes, tuple(claim_order(plan_packs(jobs, sizes, workers))))
+    done = stored_epochs(store, job_views(store, jobs))  # the order by what each pack has left
+    return StudyPlan(study, tuple(jobs), sizes, tuple(claim_order(plan_packs(jobs, sizes, workers, done))))

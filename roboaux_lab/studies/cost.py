@@ -97,17 +97,28 @@ def aux_factor(losses: Sequence[str]) -> float:
     return base + max(extras) + AUX_EXTRA_LOSS * (len(extras) - 1)
 
 
-def member_seconds(job: JobSpec, rates: Rates = TABLE) -> float:
-    """What one member's epochs add to its pack's time: its env's rate (the store's or the
-    table's, per env) times its arm's :func:`aux_factor`. Both rates are a factor-1 member's: the
-    table's is figure 5's mix (mean factor 1.0), the store's weights each measured member's steps
-    by its factor (``study show``'s store_rates)."""
-    return job.env_steps * rates.step_seconds(job.env) * aux_factor(job.config.aux.losses)
+Done = Mapping[str, int]
+"""Epochs a job already has in the store, by job hash (a resumed job trains only the rest)."""
 
 
-def pack_seconds(pack: Sequence[JobSpec], rates: Rates = TABLE) -> float:
-    """The time one worker takes to train ``pack``: a start, then every member's epochs."""
-    return PACK_START_S + sum(member_seconds(j, rates) for j in pack)
+def remaining_steps(job: JobSpec, done: Done | None = None) -> int:
+    """Training env steps the job has left: its epochs less those ``done`` holds for it."""
+    epochs = job.config.loop.epochs
+    left = epochs - min(max(done.get(job.hash, 0) if done else 0, 0), epochs)
+    return job.env_steps * left // max(epochs, 1)
+
+
+def member_seconds(job: JobSpec, rates: Rates = TABLE, done: Done | None = None) -> float:
+    """What one member's remaining epochs add to its pack's time: its env's rate (the store's or
+    the table's, per env) times its arm's :func:`aux_factor`. Both rates are a factor-1 member's:
+    the table's is figure 5's mix (mean factor 1.0), the store's weights each measured member's
+    steps by its factor (``study show``'s store_rates)."""
+    return remaining_steps(job, done) * rates.step_seconds(job.env) * aux_factor(job.config.aux.losses)
+
+
+def pack_seconds(pack: Sequence[JobSpec], rates: Rates = TABLE, done: Done | None = None) -> float:
+    """The time one worker takes to train ``pack``: a start, then every member's remaining epochs."""
+    return PACK_START_S + sum(member_seconds(j, rates, done) for j in pack)
 
 
 def schedule(durations: Sequence[float], workers: int) -> float:
@@ -170,12 +181,15 @@ class Cost:
     rates: Rates
 
 
-def estimate(packs: Sequence[Sequence[JobSpec]], workers: int, rates: Rates = TABLE) -> Cost:
-    """Env steps in total and the wall time of ``packs`` (in claim order) on ``workers`` workers."""
+def estimate(
+    packs: Sequence[Sequence[JobSpec]], workers: int, rates: Rates = TABLE, done: Done | None = None
+) -> Cost:
+    """Env steps left and the wall time of ``packs`` (in claim order) on ``workers`` workers
+    (``done``: the epochs the store already holds, by job)."""
     jobs = [j for p in packs for j in p]
-    seconds = schedule([pack_seconds(p, rates) for p in packs], workers)
+    seconds = schedule([pack_seconds(p, rates, done) for p in packs], workers)
     shapes = tuple((p[0].env, len(p)) for p in packs if p)
-    return Cost(len(jobs), sum(j.env_steps for j in jobs), seconds, workers, shapes, rates)
+    return Cost(len(jobs), sum(remaining_steps(j, done) for j in jobs), seconds, workers, shapes, rates)
 
 
 def format_duration(seconds: float) -> str:

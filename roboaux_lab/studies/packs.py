@@ -27,7 +27,7 @@ import bisect
 import heapq
 from collections.abc import Mapping, Sequence
 
-from roboaux_lab.studies.cost import pack_seconds, schedule
+from roboaux_lab.studies.cost import Done, pack_seconds, schedule
 from roboaux_lab.studies.expand import JobSpec
 
 MODEL_ERROR = 0.03
@@ -53,16 +53,20 @@ def key_packs(jobs: Sequence[JobSpec], sizes: Mapping[str, int]) -> list[list[Jo
     return packs
 
 
-def plan_packs(jobs: Sequence[JobSpec], sizes: Mapping[str, int], workers: int = 2) -> list[list[JobSpec]]:
+def plan_packs(
+    jobs: Sequence[JobSpec], sizes: Mapping[str, int], workers: int = 2, done: Done | None = None
+) -> list[list[JobSpec]]:
     """The packs the claims form from a fresh store, in claim order (:func:`balanced_order`).
 
     Args:
         jobs: The jobs to run, in study order.
         sizes: The most members per pack, by pack key (a key missing here packs 1 job).
         workers: Workers claiming the study's packs (on every host together).
+        done: Epochs the store already holds, by job hash: a resumed study orders its packs by
+            what they have left.
     """
     packs = key_packs(jobs, sizes)
-    costs = [pack_seconds(p) for p in packs]
+    costs = [pack_seconds(p, done=done) for p in packs]
     keys = [p[0].pack_key for p in packs]
     short = {i for i, p in enumerate(packs) if len(p) < sizes.get(keys[i], 1)}
     lpt = _short_last(sorted(range(len(packs)), key=lambda i: (-costs[i], i)), keys, short)

@@ -142,3 +142,11 @@ def test_show_costs_the_study_at_the_rates_its_store_measured(ran: Ran) -> None:
     assert f"Pendulum-v1 {rate:.2f} (store)" in out
     fresh = " ".join(_invoke("show", str(ran.a), "--db", str(ran.folder / "none.sqlite")).split())
     assert "Pendulum-v1 2.50 (table)" in fresh
+
+
+def test_the_plan_knows_the_epochs_each_job_has_stored(ran: Ran) -> None:
+    from roboaux_lab.runner.jobs import job_views, stored_epochs
+
+    jobs = ran.jobs(ran.a)
+    assert stored_epochs(ran.store, job_views(ran.store, jobs)) == {j.hash: 2 for j in jobs}  # 2 epochs each
+    assert stored_epochs(None, job_views(None, jobs)) == {}

@@ -13,9 +13,11 @@ from roboaux_lab.studies.cost import (
     PACK_START_S,
     PackTiming,
     Rates,
+    estimate,
     evaluations,
     member_seconds,
     pack_seconds,
+    remaining_steps,
     schedule,
 )
 
@@ -96,3 +98,20 @@ def test_the_projection_is_the_makespan_of_the_runs_in_claim_order() -> None:
     assert schedule(runs, 2) == 75  # 55 | 25 + 25 + 25: the last starts at 50, before 55
     assert schedule(runs, 1) == sum(runs)
     assert schedule(runs, 4) == max(runs)
+
+
+def test_a_partly_trained_job_costs_what_it_has_left() -> None:
+    job, other = _jobs("individual-losses", envs=["Ant-v5"], seeds=[0])[:2]
+    epochs = job.config.loop.epochs
+    assert remaining_steps(job) == job.env_steps
+    assert remaining_steps(job, {job.hash: epochs // 2}) == job.env_steps // 2
+    assert (
+        remaining_steps(job, {job.hash: epochs + 7}) == 0
+        and remaining_steps(job, {job.hash: -1}) == job.env_steps
+    )
+    half = {job.hash: epochs // 2}
+    assert member_seconds(job, done=half) == pytest.approx(member_seconds(job) / 2)
+    assert member_seconds(other, done=half) == member_seconds(other)  # another job's epochs: not its own
+    full, resumed = estimate([[job, other]], 2), estimate([[job, other]], 2, done=half)
+    assert resumed.env_steps == full.env_steps - job.env_steps // 2
+    assert resumed.seconds == pytest.approx(full.seconds - member_seconds(job) / 2)

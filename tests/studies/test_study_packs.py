@@ -82,6 +82,21 @@ def test_the_plan_keeps_longest_first_unless_balancing_gains_more_than_the_model
     assert costs == sorted(costs, reverse=True) and schedule(costs, 2) > balanced
 
 
+def test_a_resumed_study_orders_its_packs_by_what_they_have_left() -> None:
+    jobs = _jobs()
+    sizes = {j.pack_key: {"Ant-v5": 9, "HalfCheetah-v5": 18}.get(j.env, 5) for j in jobs}
+    fresh = plan_packs(jobs, sizes)
+    first = fresh[0]
+    done = {j.hash: j.config.loop.epochs - 1 for j in first}  # the first pack nearly trained
+    resumed = plan_packs(jobs, sizes, done=done)
+    assert sorted(map(len, resumed)) == sorted(map(len, fresh))  # the same packs, another order
+    hashes = [[j.hash for j in p] for p in resumed]
+    costs = [pack_seconds(p, done=done) for p in resumed]
+    later = hashes.index([j.hash for j in first])
+    assert later > 0 and costs[later] == min(costs)  # the cheapest now: no longer claimed first
+    assert _claims(resumed, sizes) == [[j.hash for j in p] for p in resumed]
+
+
 def test_a_short_pack_comes_last_of_its_key_even_when_it_costs_more() -> None:
     # no aux x 5, then "all" x 5, packs of 6: [none x 5, all] is cheaper than the short [all x 4]
     jobs = _jobs("joint-losses", envs=["Ant-v5"], seeds=[0, 1, 2, 3, 4])
