@@ -19,7 +19,8 @@ checkpoint). Each loop:
 It exits when ``max_jobs`` jobs ended, after ``idle_exit_s`` with nothing to claim, or once
 ``stop_after_s`` passed: the pack then stops at its next epoch boundary, checkpointed, its
 attempts ``interrupted`` (resumable, no retry counted), and the process exits 0, so a batch job
-ends before its walltime. SIGTERM does the same (a second SIGTERM, or Ctrl-C, stops at once).
+ends before its walltime. SIGTERM does the same (a second SIGTERM 2 s or more later, or Ctrl-C,
+stops at once).
 """
 
 from __future__ import annotations
@@ -49,6 +50,17 @@ from roboaux_lab.runner.worker import Claimed, Ended, Released, WorkerTask, work
 
 Say = Callable[[str], None]
 
+SIGTERM_AGAIN_S = 2.0
+"""A second SIGTERM at least this long after the first stops the pack at once (as Ctrl-C)."""
+
+
+def stops_now(first_at: float | None, now: float) -> bool:
+    """Whether a SIGTERM at ``now`` stops the pack at once: a second one (``first_at``: when the
+    first came), but not one that comes with the first. A dead Dask worker's parent-death signal
+    and its nanny's kill of the dead worker's descendants arrive together; taken as two, the pack
+    would stop as by Ctrl-C and lose its epoch instead of ending at its boundary."""
+    return first_at is not None and now - first_at >= SIGTERM_AGAIN_S
+
 
 class RemoteWorker:
     def __init__(self, options: WorkerOptions, say: Say = print) -> None:
@@ -69,6 +81,7 @@ class RemoteWorker:
         self.deadline = None if options.stop_after_s is None else time.time() + options.stop_after_s
         self.stopping = False
         """SIGTERM: let the pack stop at its epoch boundary, then exit."""
+        self.stop_seen = 0.0  # when the first SIGTERM came (monotonic)
         self.child: Any = None
         self.early_deaths = 0
 
@@ -252,9 +265,11 @@ class RemoteWorker:
             return
 
         def handler(signum: int, frame: FrameType | None) -> None:
-            if self.stopping:  # a second SIGTERM: stop now, as Ctrl-C does
+            now = time.monotonic()
+            if stops_now(self.stop_seen if self.stopping else None, now):
                 raise KeyboardInterrupt
-            self.stopping = True
+            if not self.stopping:
+                self.stopping, self.stop_seen = True, now
 
         old = signal.signal(signal.SIGTERM, handler)
         try:

@@ -143,3 +143,11 @@ def test_a_checkpoint_out_of_reach_is_released_and_left_for_others(tmp_path: Pat
     pool = CliRunner().invoke(study_app, ["run", str(path), "--db", url, "--runs-dir", str(runs)], env=WIDE)
     assert pool.exit_code == 0 and "released: its checkpoint" in pool.output, pool.output
     assert [a.state for a in store.attempts(job.hash)] == ["interrupted"] * 3
+
+
+def test_a_second_sigterm_stops_at_once_but_not_one_that_comes_with_the_first() -> None:
+    from roboaux_lab.runner.remote import SIGTERM_AGAIN_S, stops_now
+
+    assert not stops_now(None, 100.0)  # the first: stop at the epoch boundary
+    assert not stops_now(100.0, 100.0 + SIGTERM_AGAIN_S / 4)  # with the first (a dead Dask worker)
+    assert stops_now(100.0, 100.0 + SIGTERM_AGAIN_S)  # a second, later: at once, as Ctrl-C

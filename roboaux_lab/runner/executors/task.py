@@ -103,8 +103,13 @@ def run_slot(slot: WorkerSlot) -> SlotExit:
     # Its output goes to a file, never a pipe: a pipe would break with a dead Dask worker and take
     # the worker's clean stop down with it.
     log = _log_path(slot.log_dir, host)
+    # Its own session: signals a dying Dask worker's nanny sends to the worker's process group
+    # (SIGINT) would stop it at once, as Ctrl-C; PDEATHSIG's SIGTERM stops it at an epoch boundary.
     with log.open("ab") as out:
-        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, env=env)
+        proc = subprocess.Popen(
+            argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, env=env,
+            start_new_session=True,
+        )  # fmt: skip
     done = threading.Event()
     forward = threading.Thread(target=_forward, args=(log, proc.pid, done), daemon=True)
     forward.start()
