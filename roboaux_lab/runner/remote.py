@@ -56,9 +56,10 @@ SIGTERM_AGAIN_S = 2.0
 
 def stops_now(first_at: float | None, now: float) -> bool:
     """Whether a SIGTERM at ``now`` stops the pack at once: a second one (``first_at``: when the
-    first came), but not one that comes with the first. A dead Dask worker's parent-death signal
-    and its nanny's kill of the dead worker's descendants arrive together; taken as two, the pack
-    would stop as by Ctrl-C and lose its epoch instead of ending at its boundary."""
+    first came), but not one that comes with the first. When a Dask worker process dies, its
+    slot's worker can get two SIGTERMs at once (the parent-death signal and a second whose sender
+    is not pinned down: tests/runner/test_dask_processes.py saw it); taken as two, the pack would
+    stop as by Ctrl-C and lose its epoch instead of ending at its boundary."""
     return first_at is not None and now - first_at >= SIGTERM_AGAIN_S
 
 

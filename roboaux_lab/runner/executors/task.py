@@ -103,8 +103,9 @@ def run_slot(slot: WorkerSlot) -> SlotExit:
     # Its output goes to a file, never a pipe: a pipe would break with a dead Dask worker and take
     # the worker's clean stop down with it.
     log = _log_path(slot.log_dir, host)
-    # Its own session: signals a dying Dask worker's nanny sends to the worker's process group
-    # (SIGINT) would stop it at once, as Ctrl-C; PDEATHSIG's SIGTERM stops it at an epoch boundary.
+    # Its own session: a signal to the Dask worker's process group (a Ctrl-C at its terminal, a
+    # group kill) does not stop it at once, as Ctrl-C; the Dask worker's death reaches it as
+    # PDEATHSIG's SIGTERM, which stops it at an epoch boundary.
     with log.open("ab") as out:
         proc = subprocess.Popen(
             argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, env=env,
