@@ -205,7 +205,7 @@ class MemberRate:
     member_steps: int
     """Training env steps of those member-epochs."""
     packs: int
-    weighted_steps: float = 0.0
+    weighted_steps: float
     """``member_steps`` with each member's weighted by the caller's ``weight`` of its config (what
     a member of that config costs relative to others: studies/cost.py's arm factors)."""
 
@@ -270,7 +270,7 @@ def member_rates(
     for (_, _, start), members in packs.items():
         env = members[0][3]
         wall = (max(m[0] for m in members) - start).total_seconds()
-        old = out.get(env, MemberRate(env, 0.0, 0, 0, 0))
+        old = out.get(env, MemberRate(env, 0.0, 0, 0, 0, 0.0))
         out[env] = MemberRate(
             env,
             old.seconds + wall,

@@ -104,8 +104,8 @@ Done = Mapping[str, int]
 def remaining_steps(job: JobSpec, done: Done | None = None) -> int:
     """Training env steps the job has left: its epochs less those ``done`` holds for it."""
     epochs = job.config.loop.epochs
-    left = epochs - min(max(done.get(job.hash, 0) if done else 0, 0), epochs)
-    return job.env_steps * left // max(epochs, 1)
+    have = min(max(done.get(job.hash, 0), 0), epochs) if done else 0
+    return job.env_steps * (epochs - have) // max(epochs, 1)
 
 
 def member_seconds(job: JobSpec, rates: Rates = TABLE, done: Done | None = None) -> float:

@@ -29,9 +29,13 @@ if TYPE_CHECKING:
     from roboaux_lab.agent.gradients.manual import ManualPath
 
 
+DRAWN = ["z0", "z1", "zk", "zk1"]
+"""The blocks of a batch's obs_all, in the order they were drawn (train/batch.py)."""
+
+
 def block_names(path: ManualPath) -> list[str]:
     """The observation blocks the aux step reads, in pass order: z0, then z1 / zk / zk1."""
-    return ["z0"] + [z for z in ("z1", "zk", "zk1") if z in path.objective.needs]
+    return ["z0"] + [z for z in DRAWN[1:] if z in path.objective.needs]
 
 
 def share_key(path: ManualPath) -> Hashable | None:
@@ -148,8 +152,8 @@ def _finish(path: ManualPath, values: Tensor, g_owner: Tensor | None, record: bo
 
 def _inputs(b: TrainBatch, names: list[str]) -> Tensor:
     """The normalised observations of ``names`` side by side on the batch axis."""
-    rows, order = b.obs0.shape[1], ["z0", "z1", "zk", "zk1"]  # obs_all's blocks, in this order
-    if b.obs_all is not None and names == order[: len(names)] and b.obs_all.shape[1] >= len(names) * rows:
+    rows = b.obs0.shape[1]
+    if b.obs_all is not None and names == DRAWN[: len(names)] and b.obs_all.shape[1] >= len(names) * rows:
         return b.obs_all[:, : len(names) * rows]  # a prefix of the drawn blocks (a view, no copy)
     obs = {"z0": b.obs0, "z1": b.obs1, "zk": b.obsk, "zk1": b.obsk1}
     parts = [t for t in (obs[z] for z in names) if t is not None]
